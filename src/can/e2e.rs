@@ -1,0 +1,229 @@
+//! End-to-end protection in the style of AUTOSAR E2E Profile 1: a
+//! CRC-8-SAE-J1850 over a 16-bit data ID and the payload, and a 4-bit alive
+//! counter.
+//!
+//! Layout (every protected message in `dbc/abs_hil.dbc`): byte 0 is the CRC,
+//! the low nibble of byte 1 the alive counter (0..=14, wrapping to 0). The CRC
+//! covers the data ID's low byte, then its high byte, then bytes 1..DLC-1.
+//! The data ID is never sent; it binds a CRC to its message, so a frame
+//! copied onto the wrong identifier fails the check.
+
+use crc::{Crc, CRC_8_SAE_J1850};
+
+/// The CRC-8-SAE-J1850 engine: polynomial 0x1D, init 0xFF, final XOR 0xFF.
+pub const CRC8: Crc<u8> = Crc::<u8>::new(&CRC_8_SAE_J1850);
+
+/// Largest alive-counter value; the counter wraps from 14 to 0 (15 is never sent).
+pub const COUNTER_MAX: u8 = 14;
+
+/// CRC of a protected payload: data ID (low, high) then `payload[1..]`.
+pub fn crc(data_id: u16, payload: &[u8]) -> u8 {
+    let mut digest = CRC8.digest();
+    digest.update(&data_id.to_le_bytes());
+    if payload.len() > 1 {
+        digest.update(&payload[1..]);
+    }
+    digest.finalize()
+}
+
+/// Transmit side: hands out the next alive counter.
+#[derive(Debug, Clone, Default)]
+pub struct E2eSender {
+    next: u8,
+}
+
+impl E2eSender {
+    /// The counter to put in the next frame, then advances.
+    pub fn next_counter(&mut self) -> u8 {
+        let c = self.next;
+        self.next = if c >= COUNTER_MAX { 0 } else { c + 1 };
+        c
+    }
+}
+
+/// Outcome of checking one received frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum E2eCheck {
+    /// CRC good, counter advanced by one (or first frame).
+    Ok,
+    /// CRC good, counter advanced by more than one but within the allowed
+    /// gap: `lost` frames were missed. The frame is accepted.
+    OkSomeLost {
+        /// Frames missing between the previous accepted frame and this one.
+        lost: u8,
+    },
+    /// CRC mismatch: dropped.
+    WrongCrc {
+        /// CRC computed over the frame.
+        expected: u8,
+        /// CRC the frame carried.
+        received: u8,
+    },
+    /// Same counter as the previous frame: dropped (a stuck sender).
+    Repeated,
+    /// Counter jumped by more than the allowed gap: dropped, and the
+    /// receiver resynchronises to it so that the next frame in sequence is
+    /// accepted.
+    WrongSequence {
+        /// Counter after the last accepted frame would have been this.
+        expected: u8,
+        /// Counter received.
+        received: u8,
+    },
+    /// Counter outside 0..=14: dropped.
+    InvalidCounter(u8),
+}
+
+impl E2eCheck {
+    /// Whether the frame may be used.
+    pub fn accepted(self) -> bool {
+        matches!(self, E2eCheck::Ok | E2eCheck::OkSomeLost { .. })
+    }
+}
+
+/// Counts of E2E outcomes for one message.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct E2eStats {
+    /// Frames accepted.
+    pub accepted: u64,
+    /// Frames missed, inferred from counter gaps.
+    pub lost: u64,
+    /// Frames dropped for a bad CRC.
+    pub crc_errors: u64,
+    /// Frames dropped for a repeated counter.
+    pub repeated: u64,
+    /// Frames dropped for a counter jump beyond the allowed gap.
+    pub sequence_errors: u64,
+}
+
+impl E2eStats {
+    /// All frames dropped by the check.
+    pub fn rejected(&self) -> u64 {
+        self.crc_errors + self.repeated + self.sequence_errors
+    }
+}
+
+/// Receive side for one message: checks CRC and counter continuity.
+#[derive(Debug, Clone)]
+pub struct E2eReceiver {
+    data_id: u16,
+    max_delta: u8,
+    last: Option<u8>,
+    /// Counts so far.
+    pub stats: E2eStats,
+}
+
+impl E2eReceiver {
+    /// A receiver that accepts counter gaps of up to `max_delta` (1 = no
+    /// frame may be lost).
+    pub fn new(data_id: u16, max_delta: u8) -> Self {
+        Self { data_id, max_delta: max_delta.max(1), last: None, stats: E2eStats::default() }
+    }
+
+    /// Forget the last counter (after a timeout the first frame back is
+    /// accepted whatever its counter).
+    pub fn resync(&mut self) {
+        self.last = None;
+    }
+
+    /// Checks one payload (counter in the low nibble of byte 1).
+    pub fn check(&mut self, payload: &[u8]) -> E2eCheck {
+        let outcome = self.classify(payload);
+        match outcome {
+            E2eCheck::Ok => self.stats.accepted += 1,
+            E2eCheck::OkSomeLost { lost } => {
+                self.stats.accepted += 1;
+                self.stats.lost += u64::from(lost);
+            }
+            E2eCheck::WrongCrc { .. } | E2eCheck::InvalidCounter(_) => self.stats.crc_errors += 1,
+            E2eCheck::Repeated => self.stats.repeated += 1,
+            E2eCheck::WrongSequence { .. } => self.stats.sequence_errors += 1,
+        }
+        outcome
+    }
+
+    fn classify(&mut self, payload: &[u8]) -> E2eCheck {
+        if payload.len() < 2 {
+            return E2eCheck::WrongCrc { expected: 0, received: payload.first().copied().unwrap_or(0) };
+        }
+        let expected = crc(self.data_id, payload);
+        if expected != payload[0] {
+            return E2eCheck::WrongCrc { expected, received: payload[0] };
+        }
+        let counter = payload[1] & 0x0F;
+        if counter > COUNTER_MAX {
+            return E2eCheck::InvalidCounter(counter);
+        }
+        let Some(last) = self.last else {
+            self.last = Some(counter);
+            return E2eCheck::Ok;
+        };
+        let modulus = COUNTER_MAX + 1;
+        let delta = (counter + modulus - last) % modulus;
+        match delta {
+            0 => E2eCheck::Repeated,
+            1 => {
+                self.last = Some(counter);
+                E2eCheck::Ok
+            }
+            d if d <= self.max_delta => {
+                self.last = Some(counter);
+                E2eCheck::OkSomeLost { lost: d - 1 }
+            }
+            _ => {
+                self.last = Some(counter);
+                E2eCheck::WrongSequence { expected: (last + 1) % modulus, received: counter }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn crc8_sae_j1850_matches_published_check_values() {
+        // Catalogue check value of CRC-8/SAE-J1850 over "123456789".
+        assert_eq!(CRC8.checksum(b"123456789"), 0x4B);
+        // AUTOSAR SWS CRC Library, CRC8 (SAE J1850) examples.
+        assert_eq!(CRC8.checksum(&[0x00, 0x00, 0x00, 0x00]), 0x59);
+        assert_eq!(CRC8.checksum(&[0xF2, 0x01, 0x83]), 0x37);
+        assert_eq!(CRC8.checksum(&[0x0F, 0xAA, 0x00, 0x55]), 0x79);
+        assert_eq!(CRC8.checksum(&[0x00, 0xFF, 0x55, 0x11]), 0xB8);
+        assert_eq!(CRC8.checksum(&[0x33, 0x22, 0x55, 0xAA, 0xBB, 0xCC, 0xDD, 0xEE, 0xFF]), 0xCB);
+        assert_eq!(CRC8.checksum(&[0x92, 0x6B, 0x55]), 0x8C);
+        assert_eq!(CRC8.checksum(&[0xFF, 0xFF, 0xFF, 0xFF]), 0x74);
+    }
+
+    fn protected(data_id: u16, counter: u8) -> [u8; 4] {
+        let mut p = [0u8, counter, 0x12, 0x34];
+        p[0] = crc(data_id, &p);
+        p
+    }
+
+    #[test]
+    fn counter_wraps_from_fourteen_to_zero() {
+        let mut tx = E2eSender::default();
+        let seq: Vec<u8> = (0..17).map(|_| tx.next_counter()).collect();
+        assert_eq!(&seq[13..], &[13, 14, 0, 1]);
+    }
+
+    #[test]
+    fn receiver_accepts_sequence_and_rejects_faults() {
+        let mut rx = E2eReceiver::new(0x1100, 3);
+        assert_eq!(rx.check(&protected(0x1100, 14)), E2eCheck::Ok);
+        assert_eq!(rx.check(&protected(0x1100, 0)), E2eCheck::Ok);
+        assert_eq!(rx.check(&protected(0x1100, 0)), E2eCheck::Repeated);
+        assert_eq!(rx.check(&protected(0x1100, 2)), E2eCheck::OkSomeLost { lost: 1 });
+        let mut bad = protected(0x1100, 3);
+        bad[3] ^= 0x01;
+        assert!(matches!(rx.check(&bad), E2eCheck::WrongCrc { .. }));
+        // Same bytes under another data ID fail the CRC.
+        assert!(matches!(rx.check(&protected(0x1101, 3)), E2eCheck::WrongCrc { .. }));
+        assert_eq!(rx.check(&protected(0x1100, 9)), E2eCheck::WrongSequence { expected: 3, received: 9 });
+        assert_eq!(rx.check(&protected(0x1100, 10)), E2eCheck::Ok);
+        assert_eq!(rx.stats, E2eStats { accepted: 4, lost: 1, crc_errors: 2, repeated: 1, sequence_errors: 1 });
+        assert_eq!(rx.stats.rejected(), 4);
+    }
+}
