@@ -1,0 +1,139 @@
+//! Vehicle-speed estimator: a two-state Kalman filter (speed, accelerometer
+//! bias) driven by the accelerometer and corrected by the fastest wheel.
+//!
+//! Under braking every wheel runs slower than the vehicle, and in ABS all
+//! four may slip for the whole stop, so while braking the fastest wheel is
+//! used only when it is within a gate below the prediction, trusted far less
+//! below it than above, and never to learn the accelerometer bias (a
+//! consistent slip would otherwise be mistaken for bias). Outside the gate
+//! the filter coasts on the accelerometer. The bias is learnt while not
+//! braking, when free-rolling wheels give the speed.
+
+use crate::config::EstimatorParams;
+use nalgebra::{Matrix2, Vector2};
+
+/// The estimator state.
+#[derive(Debug, Clone)]
+pub struct SpeedEstimator {
+    x: Vector2<f64>,
+    p: Matrix2<f64>,
+    started: bool,
+    /// Whether the last step used a wheel-speed measurement.
+    pub wheel_used: bool,
+}
+
+impl Default for SpeedEstimator {
+    fn default() -> Self {
+        Self {
+            x: Vector2::zeros(),
+            p: Matrix2::from_diagonal(&Vector2::new(1.0, 0.01)),
+            started: false,
+            wheel_used: false,
+        }
+    }
+}
+
+impl SpeedEstimator {
+    /// Estimated vehicle speed.
+    pub fn speed_mps(&self) -> f64 {
+        self.x[0]
+    }
+
+    /// Estimated accelerometer bias.
+    pub fn bias_mps2(&self) -> f64 {
+        self.x[1]
+    }
+
+    /// One step: accelerometer reading and the fastest valid wheel's linear
+    /// speed (`None` if no wheel is valid).
+    pub fn step(
+        &mut self,
+        p: &EstimatorParams,
+        accel_mps2: f64,
+        fastest_wheel_mps: Option<f64>,
+        braking: bool,
+        dt_s: f64,
+    ) -> f64 {
+        if !self.started {
+            if let Some(z) = fastest_wheel_mps {
+                self.x = Vector2::new(z, 0.0);
+                self.started = true;
+            }
+            return self.x[0];
+        }
+        // Predict: v' = v + (a_meas - b) dt, b' = b.
+        let f = Matrix2::new(1.0, -dt_s, 0.0, 1.0);
+        self.x = Vector2::new(self.x[0] + (accel_mps2 - self.x[1]) * dt_s, self.x[1]);
+        self.p = f * self.p * f.transpose() + Matrix2::from_diagonal(&Vector2::new(p.q_speed * dt_s, p.q_bias * dt_s));
+        self.wheel_used = false;
+        if let Some(z) = fastest_wheel_mps {
+            let pred = self.x[0];
+            let gate = p.gate_mps + p.gate_fraction * pred.abs();
+            if !braking || z >= pred - gate {
+                let r = if !braking || z >= pred { p.r_wheel_above } else { p.r_wheel_below };
+                let s = self.p[(0, 0)] + r;
+                let k_bias = if braking { 0.0 } else { self.p[(1, 0)] / s };
+                let k = Vector2::new(self.p[(0, 0)] / s, k_bias);
+                self.x += k * (z - pred);
+                let h = nalgebra::RowVector2::new(1.0, 0.0);
+                self.p = (Matrix2::identity() - k * h) * self.p;
+                self.wheel_used = true;
+            }
+        }
+        self.x[0] = self.x[0].max(0.0);
+        self.x[0]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn coasts_through_slipping_wheels_on_the_accelerometer() {
+        let p = EstimatorParams::default();
+        let mut e = SpeedEstimator::default();
+        let dt = 1e-3;
+        let mut v: f64 = 25.0;
+        e.step(&p, 0.0, Some(v), false, dt);
+        for k in 0..3000 {
+            let braking = k >= 200;
+            let a = if braking { -5.0 } else { 0.0 };
+            v += a * dt;
+            // After braking starts every wheel runs at 20 % slip.
+            let wheel = if braking { 0.8 * v } else { v };
+            e.step(&p, a + 0.03, Some(wheel), braking, dt);
+        }
+        assert!((e.speed_mps() - v).abs() < 0.2, "est {} true {v}", e.speed_mps());
+    }
+
+    #[test]
+    fn a_consistent_small_slip_is_not_taken_for_speed() {
+        // ECB braking without ABS: every wheel 4 % slow for 3 s.
+        let p = EstimatorParams::default();
+        let mut e = SpeedEstimator::default();
+        let dt = 1e-3;
+        let mut v: f64 = 27.0;
+        e.step(&p, 0.0, Some(v), false, dt);
+        for k in 0..3000 {
+            let braking = k >= 200;
+            let a = if braking { -7.0 } else { 0.0 };
+            v += a * dt;
+            e.step(&p, a, Some(if braking { 0.96 * v } else { v }), braking, dt);
+        }
+        let wheel = 0.96 * v;
+        assert!((e.speed_mps() - v).abs() < 0.4 * (v - wheel), "est {} true {v} wheel {wheel}", e.speed_mps());
+    }
+
+    #[test]
+    fn follows_free_rolling_wheels() {
+        let p = EstimatorParams::default();
+        let mut e = SpeedEstimator::default();
+        for k in 0..2000 {
+            let v = 20.0 - 0.002 * k as f64;
+            e.step(&p, -2.0 + 0.2, Some(v), false, 1e-3);
+        }
+        assert!((e.speed_mps() - 16.0).abs() < 0.1, "{}", e.speed_mps());
+        assert!((e.bias_mps2() - 0.2).abs() < 0.1, "bias {}", e.bias_mps2());
+    }
+}

@@ -1,0 +1,181 @@
+//! The brake controller: supervisory, speed estimator, ABS and actuator, one
+//! [`Controller::step`] per control period. Pure code: it sees only what
+//! arrives on the bus (wheel speeds, coil currents, accelerometer, pedal).
+
+pub mod abs;
+pub mod actuator;
+pub mod estimator;
+pub mod supervisor;
+
+use crate::config::{ControllerKind, ControllerParams, VehicleParams};
+use crate::wheel::{Wheel, Wheels};
+use abs::{AbsMode, FrictionObserver, SmcInputs};
+use actuator::EcbDriveController;
+use estimator::SpeedEstimator;
+
+/// Sensor values for one step, with their validity (freshness and E2E).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ControllerInputs {
+    /// Wheel angular speeds.
+    pub wheel_speed_radps: Wheels<f64>,
+    /// Coil currents.
+    pub current_a: Wheels<f64>,
+    /// Longitudinal accelerometer.
+    pub long_accel_mps2: f64,
+    /// Pedal travel 0..1.
+    pub pedal: f64,
+    /// Per wheel: speed and current are fresh and passed E2E.
+    pub wheel_ok: Wheels<bool>,
+    /// Pedal and accelerometer are fresh and passed E2E.
+    pub chassis_ok: bool,
+}
+
+/// What one step decides.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ControllerOutputs {
+    /// ECB duty ratio per wheel, 0..1.
+    pub duty: Wheels<f64>,
+    /// ABS mode per wheel.
+    pub abs_active: Wheels<bool>,
+    /// Torque command per wheel after ABS.
+    pub torque_cmd_nm: Wheels<f64>,
+    /// Driver's torque per wheel (supervisory controller).
+    pub driver_torque_nm: Wheels<f64>,
+    /// Estimated vehicle speed.
+    pub est_speed_mps: f64,
+    /// Estimated slip per wheel.
+    pub slip: Wheels<f64>,
+    /// Current reference per wheel.
+    pub current_ref_a: Wheels<f64>,
+    /// Friction estimate per wheel.
+    pub mu_est: Wheels<f64>,
+}
+
+/// The brake controller.
+#[derive(Debug, Clone)]
+pub struct Controller {
+    params: ControllerParams,
+    vehicle: VehicleParams,
+    estimator: SpeedEstimator,
+    observers: [FrictionObserver; 4],
+    modes: [AbsMode; 4],
+    drives: [EcbDriveController; 4],
+    accel_filtered_mps2: f64,
+    last_pedal: f64,
+}
+
+/// Time constant of the accelerometer filter used for load transfer.
+const ACCEL_TAU_S: f64 = 0.02;
+/// Slip denominator floor (matches the plant's default).
+const SLIP_SPEED_FLOOR_MPS: f64 = 1.0;
+
+impl Controller {
+    /// A controller with these parameters and nominal vehicle model.
+    pub fn new(params: &ControllerParams, vehicle: &VehicleParams) -> Self {
+        Self {
+            params: params.clone(),
+            vehicle: vehicle.clone(),
+            estimator: SpeedEstimator::default(),
+            observers: Default::default(),
+            modes: Default::default(),
+            drives: Default::default(),
+            accel_filtered_mps2: 0.0,
+            last_pedal: 0.0,
+        }
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &ControllerParams {
+        &self.params
+    }
+
+    /// One control period.
+    pub fn step(&mut self, inp: &ControllerInputs, dt_s: f64) -> ControllerOutputs {
+        let v = &self.vehicle;
+        let p = &self.params;
+        let r = v.wheel_radius_m;
+        let inertia = v.wheel_inertia_kgm2();
+
+        // Pedal: hold the last good value while the chassis frame is stale.
+        let pedal = if inp.chassis_ok { inp.pedal } else { self.last_pedal };
+        self.last_pedal = pedal;
+        let driver = supervisor::driver_torques_nm(
+            &p.supervisor,
+            v,
+            pedal,
+            self.accel_filtered_mps2 - self.estimator.bias_mps2(),
+        );
+
+        // Vehicle speed from the fastest valid wheel and the accelerometer.
+        let fastest = Wheel::ALL
+            .into_iter()
+            .filter(|w| inp.wheel_ok[*w])
+            .map(|w| inp.wheel_speed_radps[w] * r)
+            .fold(None, |m: Option<f64>, s| Some(m.map_or(s, |m| m.max(s))));
+        let accel = if inp.chassis_ok { inp.long_accel_mps2 } else { self.accel_filtered_mps2 };
+        let braking = driver.iter().any(|t| *t > 0.0);
+        let speed = self.estimator.step(&p.estimator, accel, fastest, braking, dt_s);
+        self.accel_filtered_mps2 += dt_s / (ACCEL_TAU_S + dt_s) * (accel - self.accel_filtered_mps2);
+        let loads = v.normal_loads_n(self.accel_filtered_mps2 - self.estimator.bias_mps2());
+
+        let mut out = ControllerOutputs { driver_torque_nm: driver, est_speed_mps: speed, ..Default::default() };
+        let denom = speed.max(SLIP_SPEED_FLOOR_MPS);
+        for w in Wheel::ALL {
+            out.slip[w] = ((speed - r * inp.wheel_speed_radps[w]) / denom).clamp(-1.0, 1.0);
+        }
+
+        // Friction per wheel: alpha_i min(kappa_i, kappa_th) with alpha_i the
+        // configured slope, or estimated from the wheel's torque balance as
+        // mu_obs / min(kappa_i, kappa_th), which makes the term mu_obs.
+        let abs_p = &p.abs;
+        let mut mu = Wheels::splat(0.0);
+        for (i, w) in Wheel::ALL.into_iter().enumerate() {
+            let tb = p.actuator.torque_map.torque_nm(inp.wheel_speed_radps[w], inp.current_a[w]);
+            let observed = self.observers[i].step(inp.wheel_speed_radps[w], tb, inertia[w], loads[w], r, dt_s);
+            out.mu_est[w] = observed;
+            mu[w] = if abs_p.estimate_alpha && inp.wheel_ok[w] {
+                observed
+            } else {
+                abs::piecewise_mu(abs_p.alpha, out.slip[w], abs_p.target_slip)
+            };
+        }
+        let total_force: f64 = Wheel::ALL.into_iter().map(|w| mu[w] * loads[w]).sum();
+
+        for (i, w) in Wheel::ALL.into_iter().enumerate() {
+            let cmd = match abs_p.kind {
+                ControllerKind::None => driver[w],
+                ControllerKind::Smc => {
+                    let smc = abs::smc_torque(
+                        abs_p,
+                        &SmcInputs {
+                            radius_m: r,
+                            inertia_kgm2: inertia[w],
+                            mass_kg: v.mass_kg,
+                            speed_mps: speed,
+                            omega_radps: inp.wheel_speed_radps[w],
+                            slip: out.slip[w],
+                            normal_load_n: loads[w],
+                            mu: mu[w],
+                            total_tire_force_n: total_force,
+                        },
+                    );
+                    // A wheel whose sensors cannot be trusted gets no ABS
+                    // modulation, only the driver's torque limited to what
+                    // keeps a wheel below lock on a low-friction road.
+                    if inp.wheel_ok[w] {
+                        let available = p.actuator.torque_map.max_torque_nm(inp.wheel_speed_radps[w]);
+                        self.modes[i].step(abs_p, driver[w], available, smc, out.slip[w], speed, dt_s)
+                    } else {
+                        self.modes[i].active = false;
+                        driver[w]
+                    }
+                }
+            };
+            out.abs_active[w] = self.modes[i].active && abs_p.kind == ControllerKind::Smc;
+            out.torque_cmd_nm[w] = cmd;
+            out.duty[w] = self.drives[i].step(&p.actuator, cmd, inp.wheel_speed_radps[w], inp.current_a[w], dt_s);
+            out.current_ref_a[w] = self.drives[i].current_ref_a;
+        }
+        out
+    }
+}
