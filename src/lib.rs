@@ -1,0 +1,32 @@
+//! # abs-hil
+//!
+//! A hardware-in-the-loop CAN bench for antilock braking on an
+//! eddy-current brake-by-wire vehicle, after Anwar & Zheng (IEEE Trans. Veh.
+//! Tech. 56(3), 2007).
+//!
+//! The crate is a pure core with I/O at the edges:
+//! - [`plant`]: vehicle, wheels, tires, ECB coils and sensors, `step(inputs, dt)`.
+//! - [`control`]: supervisory, speed estimator, sliding-mode ABS and the ECB
+//!   actuator controller, one `step` per control period.
+//! - [`can`]: frames, codecs generated from `dbc/abs_hil.dbc`, E2E protection.
+//! - [`node`]: the controller and plant nodes as frame-in, frame-out state
+//!   machines that know nothing of sockets or clocks.
+//! - [`bus`]: the bus trait and the in-process virtual bus.
+//! - [`sim`], [`metrics`], [`scenario`], [`config`]: runs, scoring and inputs.
+#![deny(missing_docs)]
+
+pub mod bus;
+pub mod can;
+pub mod config;
+pub mod control;
+pub mod metrics;
+pub mod node;
+pub mod plant;
+pub mod plot;
+pub mod report;
+pub mod scenario;
+pub mod sim;
+pub mod wheel;
+
+/// Standard gravity.
+pub const G_MPS2: f64 = 9.80665;

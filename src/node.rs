@@ -1,0 +1,447 @@
+//! The two nodes of the bench as frame-in, frame-out state machines.
+//!
+//! Neither knows of sockets, threads or clocks: a runner feeds received
+//! frames to `on_frame`, calls `tick` once per control period with the tick
+//! number, and sends what lands in the [`Outbox`]. The in-process
+//! simulation, vcan and a real rig drive exactly this code.
+
+use crate::can::codec::{
+    self, ChassisMsg, Decoded, DutyMsg, EcbCurrentsMsg, Faults, NodeState, StatusMsg, WheelSpeedsMsg,
+};
+use crate::can::messages as m;
+use crate::can::{CanFrame, E2eReceiver, E2eSender, E2eStats};
+use crate::config::{Config, DutyTimeoutAction, PlantSettings};
+use crate::control::{Controller, ControllerInputs, ControllerOutputs};
+use crate::plant::{Plant, PlantInputs, Truth};
+use crate::scenario::Scenario;
+use crate::wheel::Wheels;
+
+/// Frames a node wants sent this tick (fixed capacity, no allocation).
+#[derive(Debug, Clone, Copy)]
+pub struct Outbox {
+    frames: [Option<CanFrame>; Outbox::CAPACITY],
+    len: usize,
+}
+
+impl Default for Outbox {
+    fn default() -> Self {
+        Self { frames: [None; Self::CAPACITY], len: 0 }
+    }
+}
+
+impl Outbox {
+    /// Most frames one tick can produce.
+    pub const CAPACITY: usize = 8;
+
+    fn push(&mut self, f: CanFrame) {
+        // Each node sends at most 5 frames per tick; CAPACITY leaves room.
+        if self.len < Self::CAPACITY {
+            self.frames[self.len] = Some(f);
+            self.len += 1;
+        }
+    }
+
+    /// Empties the outbox.
+    pub fn clear(&mut self) {
+        self.len = 0;
+    }
+
+    /// The frames, in order.
+    pub fn iter(&self) -> impl Iterator<Item = &CanFrame> {
+        self.frames[..self.len].iter().flatten()
+    }
+
+    /// Number of frames.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+}
+
+/// Receive-side counts of a node.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RxStats {
+    /// Frames received (any identifier).
+    pub received: u64,
+    /// Frames dropped by the E2E check.
+    pub rejected_e2e: u64,
+    /// Frames that did not decode (unknown identifier or wrong length).
+    pub decode_errors: u64,
+    /// Frames sent.
+    pub sent: u64,
+}
+
+impl RxStats {
+    /// All frames rejected.
+    pub fn rejected(&self) -> u64 {
+        self.rejected_e2e + self.decode_errors
+    }
+}
+
+/// Decodes and, for protected identifiers, E2E-checks a frame.
+fn check_and_decode(
+    frame: &CanFrame,
+    receivers: &mut [(u32, &mut E2eReceiver)],
+    stats: &mut RxStats,
+) -> Option<Decoded> {
+    stats.received += 1;
+    let id = frame.raw_id();
+    if let Some((_, rx)) = receivers.iter_mut().find(|(rid, _)| *rid == id) {
+        if !rx.check(embedded_can::Frame::data(frame)).accepted() {
+            stats.rejected_e2e += 1;
+            return None;
+        }
+    }
+    match codec::decode(frame) {
+        Ok(d) => Some(d),
+        Err(_) => {
+            stats.decode_errors += 1;
+            None
+        }
+    }
+}
+
+fn raw_id(id: embedded_can::Id) -> u32 {
+    match id {
+        embedded_can::Id::Standard(s) => u32::from(s.as_raw()),
+        embedded_can::Id::Extended(e) => e.as_raw(),
+    }
+}
+
+/// Why a wheel or the whole controller is degraded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Freshness {
+    /// Tick of the newest accepted frame.
+    pub last_ms: Option<u64>,
+}
+
+impl Freshness {
+    fn fresh(&self, now_ms: u64, timeout_ms: u64) -> bool {
+        self.last_ms.is_some_and(|t| now_ms.saturating_sub(t) <= timeout_ms)
+    }
+}
+
+/// The brake-controller node.
+#[derive(Debug)]
+pub struct ControllerNode {
+    ctrl: Controller,
+    state: NodeState,
+    timeout_ms: u64,
+    rx_speeds: E2eReceiver,
+    rx_currents: E2eReceiver,
+    rx_chassis: E2eReceiver,
+    speeds: (Freshness, WheelSpeedsMsg),
+    currents: (Freshness, EcbCurrentsMsg),
+    chassis: (Freshness, ChassisMsg),
+    tx_duty: E2eSender,
+    e2e_rejects_since_status: u64,
+    /// Frame counts.
+    pub stats: RxStats,
+    /// The last step's outputs.
+    pub last: ControllerOutputs,
+    /// The fault flags of the last tick.
+    pub faults: Faults,
+    /// Ticks spent with any fault flag set.
+    pub degraded_ticks: u64,
+    /// Newest sensor frame's arrival time (bus clock), for latency figures.
+    pub newest_sensor_timestamp: Option<std::time::Duration>,
+}
+
+impl ControllerNode {
+    /// A controller node from a configuration.
+    pub fn new(cfg: &Config) -> Self {
+        let f = &cfg.controller.faults;
+        let gap = f.max_counter_gap;
+        Self {
+            ctrl: Controller::new(&cfg.controller, &cfg.vehicle),
+            state: NodeState::Idle,
+            timeout_ms: u64::from(f.sensor_timeout_ms),
+            rx_speeds: E2eReceiver::new(m::WheelSpeeds::E2E.data_id, gap),
+            rx_currents: E2eReceiver::new(m::EcbCurrents::E2E.data_id, gap),
+            rx_chassis: E2eReceiver::new(m::ChassisSensors::E2E.data_id, gap),
+            speeds: Default::default(),
+            currents: Default::default(),
+            chassis: Default::default(),
+            tx_duty: E2eSender::default(),
+            e2e_rejects_since_status: 0,
+            stats: RxStats::default(),
+            last: ControllerOutputs::default(),
+            faults: Faults::default(),
+            degraded_ticks: 0,
+            newest_sensor_timestamp: None,
+        }
+    }
+
+    /// The node state.
+    pub fn state(&self) -> NodeState {
+        self.state
+    }
+
+    /// E2E counts per protected input: wheel speeds, currents, chassis.
+    pub fn e2e_stats(&self) -> [E2eStats; 3] {
+        [self.rx_speeds.stats, self.rx_currents.stats, self.rx_chassis.stats]
+    }
+
+    /// Feeds one received frame (tick `now_ms`, arrival `timestamp`).
+    pub fn on_frame(&mut self, frame: &CanFrame, now_ms: u64, timestamp: std::time::Duration) {
+        let rejected_before = self.stats.rejected_e2e;
+        let decoded = check_and_decode(
+            frame,
+            &mut [
+                (raw_id(m::WheelSpeeds::MESSAGE_ID), &mut self.rx_speeds),
+                (raw_id(m::EcbCurrents::MESSAGE_ID), &mut self.rx_currents),
+                (raw_id(m::ChassisSensors::MESSAGE_ID), &mut self.rx_chassis),
+            ],
+            &mut self.stats,
+        );
+        self.e2e_rejects_since_status += self.stats.rejected_e2e - rejected_before;
+        let fresh = Freshness { last_ms: Some(now_ms) };
+        match decoded {
+            Some(Decoded::WheelSpeeds(s)) => {
+                self.speeds = (fresh, s);
+                self.newest_sensor_timestamp = Some(timestamp);
+            }
+            Some(Decoded::EcbCurrents(c)) => {
+                self.currents = (fresh, c);
+                self.newest_sensor_timestamp = Some(timestamp);
+            }
+            Some(Decoded::Chassis(c)) => {
+                self.chassis = (fresh, c);
+                self.newest_sensor_timestamp = Some(timestamp);
+            }
+            _ => {}
+        }
+    }
+
+    /// One control period at tick `now_ms`: steps the controller and fills
+    /// `out` with the duty frame (every tick once running) and the status
+    /// and torque frames (every 10 ticks).
+    pub fn tick(&mut self, now_ms: u64, dt_s: f64, out: &mut Outbox) {
+        out.clear();
+        let to = self.timeout_ms;
+        let speeds_ok = self.speeds.0.fresh(now_ms, to);
+        let currents_ok = self.currents.0.fresh(now_ms, to);
+        let chassis_ok = self.chassis.0.fresh(now_ms, to);
+        match self.state {
+            NodeState::Idle => {
+                if speeds_ok && currents_ok && chassis_ok {
+                    self.state = NodeState::Armed;
+                } else {
+                    return;
+                }
+            }
+            NodeState::Armed => self.state = NodeState::Running,
+            NodeState::Running | NodeState::SafeStop => {}
+        }
+        self.faults = Faults {
+            wheel: Wheels::splat(!(speeds_ok && currents_ok)),
+            pedal: !chassis_ok,
+            accel: !chassis_ok,
+            all_wheels: !speeds_ok,
+            e2e: self.e2e_rejects_since_status > 0,
+        };
+        if self.faults.any() {
+            self.degraded_ticks += 1;
+        }
+        for rx in [&mut self.rx_speeds, &mut self.rx_currents, &mut self.rx_chassis] {
+            // After a timeout the first frame back is accepted whatever its counter.
+            if !speeds_ok || !currents_ok || !chassis_ok {
+                rx.resync();
+            }
+        }
+        let inputs = ControllerInputs {
+            wheel_speed_radps: self.speeds.1.speed_radps,
+            current_a: self.currents.1.current_a,
+            long_accel_mps2: self.chassis.1.long_accel_mps2,
+            pedal: self.chassis.1.pedal,
+            wheel_ok: Wheels::splat(speeds_ok && currents_ok),
+            chassis_ok,
+        };
+        self.last = self.ctrl.step(&inputs, dt_s);
+        if self.state == NodeState::Running {
+            let duty = DutyMsg { duty: self.last.duty, abs_active: self.last.abs_active };
+            out.push(codec::encode_duty(&duty, &mut self.tx_duty));
+        }
+        if now_ms.is_multiple_of(10) {
+            out.push(codec::encode_status(&self.status()));
+            out.push(codec::encode_torque_cmd(&codec::TorqueCmdMsg { torque_nm: self.last.torque_cmd_nm }));
+            self.e2e_rejects_since_status = 0;
+        }
+        self.stats.sent += out.len() as u64;
+    }
+
+    fn status(&self) -> StatusMsg {
+        StatusMsg {
+            abs_mode: self.last.abs_active,
+            state: self.state,
+            faults: self.faults,
+            est_speed_mps: self.last.est_speed_mps,
+            slip: self.last.slip,
+        }
+    }
+
+    /// Final safe command on shutdown: every ECB off (zero duty; the plant
+    /// side's own duty timeout then applies its safe state) and a status
+    /// frame saying `SafeStop`.
+    pub fn shutdown(&mut self, out: &mut Outbox) {
+        out.clear();
+        self.state = NodeState::SafeStop;
+        let duty = DutyMsg { duty: Wheels::splat(0.0), abs_active: Wheels::splat(false) };
+        out.push(codec::encode_duty(&duty, &mut self.tx_duty));
+        out.push(codec::encode_status(&self.status()));
+        self.stats.sent += out.len() as u64;
+    }
+}
+
+/// What the plant node saw of the controller, for recording.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Telemetry {
+    /// Duty applied this tick.
+    pub duty: Wheels<f64>,
+    /// ABS mode flags of the last accepted duty frame.
+    pub abs_active: Wheels<bool>,
+    /// Torque commands of the last `ControllerTorque` frame.
+    pub torque_cmd_nm: Wheels<f64>,
+    /// Last `ControllerStatus` frame.
+    pub status: StatusMsg,
+    /// Whether the duty timeout's safe state is applied.
+    pub duty_timed_out: bool,
+}
+
+/// The plant-emulator node.
+#[derive(Debug)]
+pub struct PlantNode {
+    plant: Plant,
+    scenario: Scenario,
+    settings: PlantSettings,
+    rx_duty: E2eReceiver,
+    tx_speeds: E2eSender,
+    tx_currents: E2eSender,
+    tx_chassis: E2eSender,
+    last_duty_ms: Option<u64>,
+    good_duty: Wheels<f64>,
+    /// What the controller said, as received.
+    pub telemetry: Telemetry,
+    /// Frame counts.
+    pub stats: RxStats,
+    /// Times the duty timeout fired (entries into the safe state).
+    pub duty_timeouts: u64,
+    pedal: f64,
+}
+
+impl PlantNode {
+    /// A plant node running `scenario` with `seed` for the sensor noise.
+    pub fn new(cfg: &Config, scenario: &Scenario, seed: u64) -> Self {
+        let plant = Plant::new(
+            &cfg.vehicle,
+            &cfg.ecb,
+            &cfg.sensors,
+            &cfg.plant,
+            scenario.road.clone(),
+            scenario.initial_speed_mps,
+            seed,
+        );
+        Self {
+            plant,
+            scenario: scenario.clone(),
+            settings: cfg.plant.clone(),
+            rx_duty: E2eReceiver::new(m::PwmDuty::E2E.data_id, cfg.controller.faults.max_counter_gap),
+            tx_speeds: E2eSender::default(),
+            tx_currents: E2eSender::default(),
+            tx_chassis: E2eSender::default(),
+            last_duty_ms: None,
+            good_duty: Wheels::splat(0.0),
+            telemetry: Telemetry::default(),
+            stats: RxStats::default(),
+            duty_timeouts: 0,
+            pedal: 0.0,
+        }
+    }
+
+    /// The plant's true state.
+    pub fn truth(&self) -> &Truth {
+        self.plant.truth()
+    }
+
+    /// The plant.
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    /// Pedal applied in the last tick.
+    pub fn pedal(&self) -> f64 {
+        self.pedal
+    }
+
+    /// Feeds one received frame.
+    pub fn on_frame(&mut self, frame: &CanFrame, now_ms: u64) {
+        let decoded =
+            check_and_decode(frame, &mut [(raw_id(m::PwmDuty::MESSAGE_ID), &mut self.rx_duty)], &mut self.stats);
+        match decoded {
+            Some(Decoded::Duty(d)) => {
+                self.good_duty = d.duty;
+                self.telemetry.abs_active = d.abs_active;
+                self.last_duty_ms = Some(now_ms);
+            }
+            Some(Decoded::Status(s)) => self.telemetry.status = s,
+            Some(Decoded::TorqueCmd(t)) => self.telemetry.torque_cmd_nm = t.torque_nm,
+            _ => {}
+        }
+    }
+
+    /// Whether duty frames are overdue at tick `now_ms`. Before the first
+    /// duty frame the ECBs are simply off (the controller has not armed).
+    fn duty_timed_out(&self, now_ms: u64) -> bool {
+        self.last_duty_ms.is_some_and(|t| now_ms.saturating_sub(t) > u64::from(self.settings.duty_timeout_ms))
+    }
+
+    /// One tick: applies the duty, steps the plant by `dt_s`, fills `out`
+    /// with the sensor frames (every tick) and instrumentation (every 10).
+    pub fn tick(&mut self, now_ms: u64, dt_s: f64, out: &mut Outbox) {
+        out.clear();
+        let timed_out = self.duty_timed_out(now_ms);
+        if timed_out && !self.telemetry.duty_timed_out {
+            self.duty_timeouts += 1;
+            self.rx_duty.resync();
+        }
+        self.telemetry.duty_timed_out = timed_out;
+        let t_s = now_ms as f64 * dt_s;
+        self.pedal = self.scenario.pedal.at(t_s);
+        let duty = if timed_out {
+            match self.settings.duty_timeout_action {
+                DutyTimeoutAction::Off => Wheels::splat(0.0),
+                DutyTimeoutAction::Hold => self.good_duty,
+                DutyTimeoutAction::PedalBackup => {
+                    Wheels::splat((self.pedal * self.settings.backup_duty_per_pedal).clamp(0.0, 1.0))
+                }
+            }
+        } else {
+            self.good_duty
+        };
+        self.telemetry.duty = duty;
+        let readings = self.plant.step(&PlantInputs { duty, pedal: self.pedal }, dt_s);
+        out.push(codec::encode_wheel_speeds(
+            &WheelSpeedsMsg { speed_radps: readings.wheel_speed_radps },
+            &mut self.tx_speeds,
+        ));
+        out.push(codec::encode_ecb_currents(&EcbCurrentsMsg { current_a: readings.current_a }, &mut self.tx_currents));
+        out.push(codec::encode_chassis(
+            &ChassisMsg { long_accel_mps2: readings.long_accel_mps2, pedal: readings.pedal },
+            &mut self.tx_chassis,
+        ));
+        if now_ms.is_multiple_of(10) {
+            let t = self.plant.truth();
+            out.push(codec::encode_wheel_torques(&codec::WheelTorquesMsg { torque_nm: t.brake_torque_nm }));
+            out.push(codec::encode_truth(&codec::TruthMsg {
+                speed_mps: t.speed_mps,
+                distance_m: t.distance_m,
+                time_s: t.time_s,
+            }));
+        }
+        self.stats.sent += out.len() as u64;
+    }
+}

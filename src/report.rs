@@ -1,0 +1,188 @@
+//! The report of a run: the JSON object of `--json` and the text report.
+
+use crate::config::ControllerKind;
+use crate::metrics::{self, Score};
+use crate::sim::{FrameCounts, SimRun};
+use crate::wheel::Wheels;
+use serde::Serialize;
+use std::fmt::Write as _;
+
+/// Everything `sim` (and `plant`) reports about a stop. Per-wheel arrays are
+/// in the order FL, FR, RL, RR.
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    /// Scenario name.
+    pub scenario: String,
+    /// Controller: "smc" or "none".
+    pub controller: String,
+    /// Seed of the sensor noise.
+    pub seed: u64,
+    /// Speed at the start.
+    pub initial_speed_mps: f64,
+    /// Whether the vehicle stopped within the scenario's time.
+    pub stopped: bool,
+    /// From the first brake application to standstill.
+    pub stop_time_s: f64,
+    /// Distance from the first brake application to standstill.
+    pub stopping_distance_m: f64,
+    /// The best stop this vehicle can make on this road from the same instant.
+    pub ideal_stopping_distance_m: f64,
+    /// Stopping distance over the ideal one.
+    pub stopping_distance_ratio: f64,
+    /// R13-H adhesion utilisation z_AL / k_M (null if the window was not covered).
+    pub adhesion_utilisation: Option<f64>,
+    /// Mean deceleration 45 -> 15 km/h, in g.
+    pub z_al: Option<f64>,
+    /// Dynamic-load-weighted peak adhesion over the same window.
+    pub k_m: Option<f64>,
+    /// Largest slip above 15 km/h.
+    pub max_slip: Wheels<f64>,
+    /// Time with slip above 0.5 while above 15 km/h.
+    pub lock_time_s: Wheels<f64>,
+    /// Time in ABS mode.
+    pub abs_active_time_s: Wheels<f64>,
+    /// RMS of slip minus target while in ABS mode.
+    pub slip_rms_error: Wheels<Option<f64>>,
+    /// Mean slip while in ABS mode.
+    pub mean_abs_slip: Wheels<Option<f64>>,
+    /// Target slip of the controller.
+    pub target_slip: f64,
+    /// Frames sent by the nodes.
+    pub frames_sent: u64,
+    /// Frames received by the nodes.
+    pub frames_received: u64,
+    /// Frames rejected (E2E or decode).
+    pub frames_rejected: u64,
+    /// Wall-clock time of the run (not part of the physics).
+    pub wall_time_s: f64,
+    /// Simulated time over wall time.
+    pub real_time_factor: f64,
+}
+
+/// Name of a controller kind as on the command line.
+pub fn controller_name(k: ControllerKind) -> &'static str {
+    match k {
+        ControllerKind::Smc => "smc",
+        ControllerKind::None => "none",
+    }
+}
+
+impl Report {
+    /// Scores a run and builds its report.
+    pub fn from_run(run: &SimRun, seed: u64, wall_time_s: f64) -> Self {
+        let target = run.config.controller.abs.target_slip;
+        let brake = run.scenario.pedal.first_application_s().unwrap_or(0.0);
+        let s = metrics::score(&run.config, &run.scenario.road, &run.trace.samples, brake, target);
+        let sim_time = run.trace.samples.last().map_or(0.0, |s| s.truth.time_s);
+        Self::new(
+            &run.scenario.name,
+            run.controller,
+            seed,
+            run.scenario.initial_speed_mps,
+            &s,
+            target,
+            run.frames,
+            sim_time,
+            wall_time_s,
+        )
+    }
+
+    /// Builds a report from a score.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        scenario: &str,
+        controller: ControllerKind,
+        seed: u64,
+        initial_speed_mps: f64,
+        s: &Score,
+        target_slip: f64,
+        frames: FrameCounts,
+        sim_time_s: f64,
+        wall_time_s: f64,
+    ) -> Self {
+        Self {
+            scenario: scenario.into(),
+            controller: controller_name(controller).into(),
+            seed,
+            initial_speed_mps,
+            stopped: s.stopped,
+            stop_time_s: s.stop_time_s,
+            stopping_distance_m: s.stopping_distance_m,
+            ideal_stopping_distance_m: s.ideal_stopping_distance_m,
+            stopping_distance_ratio: s.stopping_distance_ratio,
+            adhesion_utilisation: s.adhesion_utilisation,
+            z_al: s.z_al,
+            k_m: s.k_m,
+            max_slip: s.max_slip,
+            lock_time_s: s.lock_time_s,
+            abs_active_time_s: s.abs_active_time_s,
+            slip_rms_error: s.slip_rms_error,
+            mean_abs_slip: s.mean_abs_slip,
+            target_slip,
+            frames_sent: frames.sent,
+            frames_received: frames.received,
+            frames_rejected: frames.rejected,
+            wall_time_s,
+            real_time_factor: if wall_time_s > 0.0 { sim_time_s / wall_time_s } else { f64::INFINITY },
+        }
+    }
+
+    /// The JSON object, one line.
+    pub fn to_json(&self) -> String {
+        // A struct of numbers, strings and options always serialises.
+        serde_json::to_string(self).unwrap_or_else(|e| format!("{{\"error\":\"{e}\"}}"))
+    }
+
+    /// The readable report.
+    pub fn to_text(&self) -> String {
+        let mut o = String::new();
+        let opt = |v: Option<f64>| v.map_or("n/a".to_string(), |v| format!("{v:.3}"));
+        let w4 = |v: &Wheels<f64>, p: usize| v.iter().map(|x| format!("{x:>7.p$}")).collect::<String>();
+        let w4o = |v: &Wheels<Option<f64>>| {
+            v.iter().map(|x| x.map_or("    n/a".into(), |x| format!("{x:>7.3}"))).collect::<String>()
+        };
+        let _ = writeln!(
+            o,
+            "abs-hil sim: scenario {} | controller {} | seed {}",
+            self.scenario, self.controller, self.seed
+        );
+        let _ = writeln!(o, "  initial speed          {:8.1} km/h", self.initial_speed_mps * 3.6);
+        let _ = writeln!(
+            o,
+            "  stop                   {:8.2} s, {:.2} m{}",
+            self.stop_time_s,
+            self.stopping_distance_m,
+            if self.stopped { "" } else { "  (NOT STOPPED within the scenario's time)" }
+        );
+        let _ = writeln!(
+            o,
+            "  ideal stop             {:8.2} m  (tire peak or ECB limit on every wheel)",
+            self.ideal_stopping_distance_m
+        );
+        let _ = writeln!(o, "  distance ratio         {:8.3}", self.stopping_distance_ratio);
+        let _ = writeln!(
+            o,
+            "  adhesion utilisation   {:>8}  (z_AL {} g / k_M {}, R13-H pass >= 0.75)",
+            opt(self.adhesion_utilisation),
+            opt(self.z_al),
+            opt(self.k_m)
+        );
+        let _ = writeln!(o, "  per wheel                   FL     FR     RL     RR");
+        let _ = writeln!(o, "  max slip (>15 km/h)     {}", w4(&self.max_slip, 3));
+        let _ = writeln!(o, "  lock time s (>0.5)      {}", w4(&self.lock_time_s, 3));
+        let _ = writeln!(o, "  ABS active s            {}", w4(&self.abs_active_time_s, 3));
+        let _ = writeln!(o, "  mean slip in ABS        {}", w4o(&self.mean_abs_slip));
+        let _ = writeln!(o, "  slip RMS error in ABS   {}  (target {})", w4o(&self.slip_rms_error), self.target_slip);
+        let _ = writeln!(
+            o,
+            "  frames                 {} sent, {} received, {} rejected",
+            self.frames_sent, self.frames_received, self.frames_rejected
+        );
+        let _ = writeln!(
+            o,
+            "  wall time              {:8.3} s  (real-time factor {:.0}x)",
+            self.wall_time_s, self.real_time_factor
+        );
+        o
+    }
+}

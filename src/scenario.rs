@@ -1,0 +1,407 @@
+//! Scenarios: initial speed, pedal profile and road. Built-in ones by name,
+//! or TOML files (format in docs/scenarios.md).
+
+use crate::config::line_of;
+use crate::plant::road::{Road, Segment, Side};
+use crate::plant::tire::{self, Burckhardt};
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+use toml::Spanned;
+
+/// A stop to run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenario {
+    /// Name, for reports.
+    pub name: String,
+    /// One line on what it tests.
+    pub description: String,
+    /// Speed at the start.
+    pub initial_speed_mps: f64,
+    /// The run ends here if the vehicle has not stopped.
+    pub max_time_s: f64,
+    /// Driver's pedal over time.
+    pub pedal: PedalProfile,
+    /// The road.
+    pub road: Road,
+}
+
+/// Pedal travel over time: (time s, pedal 0..1) points, linear between
+/// points, the first value before the first point, held after the last.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PedalProfile {
+    points: Vec<(f64, f64)>,
+}
+
+impl PedalProfile {
+    /// A profile from points sorted by time (checked by the parser).
+    pub fn new(points: Vec<(f64, f64)>) -> Self {
+        Self { points }
+    }
+
+    /// Full pedal from `t_s` on, reached in a 50 ms ramp.
+    pub fn full_at(t_s: f64) -> Self {
+        Self::new(vec![(0.0, 0.0), (t_s, 0.0), (t_s + 0.05, 1.0)])
+    }
+
+    /// Pedal at time `t_s`.
+    pub fn at(&self, t_s: f64) -> f64 {
+        let pts = &self.points;
+        let Some(first) = pts.first() else { return 0.0 };
+        if t_s <= first.0 {
+            return first.1;
+        }
+        for w in pts.windows(2) {
+            let ((t0, p0), (t1, p1)) = (w[0], w[1]);
+            if t_s <= t1 {
+                return if t1 > t0 { p0 + (p1 - p0) * (t_s - t0) / (t1 - t0) } else { p1 };
+            }
+        }
+        pts[pts.len() - 1].1
+    }
+
+    /// First time the pedal is above zero (the first brake application).
+    pub fn first_application_s(&self) -> Option<f64> {
+        let pts = &self.points;
+        if pts.first().is_some_and(|p| p.1 > 0.0) {
+            return Some(0.0);
+        }
+        // The pedal leaves zero at the last zero point before a positive one.
+        pts.windows(2).find(|w| w[1].1 > 0.0).map(|w| w[0].0)
+    }
+}
+
+/// A scenario that could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// Neither a built-in name nor a readable file.
+    #[error("unknown scenario '{name}': not a built-in ({available}) and no such file")]
+    Unknown {
+        /// What was asked for.
+        name: String,
+        /// The built-in names.
+        available: String,
+    },
+    /// The file could not be read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The file has an error.
+    #[error("{path}:{line}: {message}")]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ScenarioFile {
+    name: Option<String>,
+    description: Option<String>,
+    initial_speed_kph: Spanned<f64>,
+    max_time_s: Option<Spanned<f64>>,
+    pedal: Option<PedalFile>,
+    road: Spanned<Vec<RoadFile>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PedalFile {
+    points: Spanned<Vec<Spanned<[f64; 2]>>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RoadFile {
+    from_m: Spanned<f64>,
+    surface: Option<Spanned<String>>,
+    burckhardt: Option<Spanned<[f64; 3]>>,
+    #[serde(default)]
+    side: Side,
+}
+
+/// Default run length when a file gives none.
+pub const DEFAULT_MAX_TIME_S: f64 = 15.0;
+
+fn surface_names() -> String {
+    tire::SURFACES.iter().map(|s| s.name).collect::<Vec<_>>().join(", ")
+}
+
+impl Scenario {
+    /// A built-in scenario name, or a TOML file.
+    pub fn load(name_or_path: &str) -> Result<Self, ScenarioError> {
+        if let Some(s) = builtin(name_or_path) {
+            return Ok(s);
+        }
+        let path = Path::new(name_or_path);
+        if !path.exists() {
+            return Err(ScenarioError::Unknown { name: name_or_path.into(), available: builtin_names().join(", ") });
+        }
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io { path: path.into(), source })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parses scenario TOML; `path` names the file in errors.
+    pub fn parse(text: &str, path: &Path) -> Result<Self, ScenarioError> {
+        let invalid = |pos: usize, message: String| ScenarioError::Invalid {
+            path: path.into(),
+            line: line_of(text, pos),
+            message,
+        };
+        let file: ScenarioFile = toml::from_str(text)
+            .map_err(|e| invalid(e.span().map_or(0, |s| s.start), e.message().trim().to_string()))?;
+
+        let v_kph = *file.initial_speed_kph.get_ref();
+        if !(v_kph > 0.0 && v_kph <= 250.0) {
+            return Err(invalid(
+                file.initial_speed_kph.span().start,
+                format!("initial_speed_kph must be in (0, 250], got {v_kph}"),
+            ));
+        }
+        let max_time_s = match &file.max_time_s {
+            Some(t) => {
+                let v = *t.get_ref();
+                if !(v > 0.0 && v <= 3600.0) {
+                    return Err(invalid(t.span().start, format!("max_time_s must be in (0, 3600], got {v}")));
+                }
+                v
+            }
+            None => DEFAULT_MAX_TIME_S,
+        };
+        let pedal = match file.pedal {
+            None => PedalProfile::full_at(0.2),
+            Some(p) => {
+                if p.points.get_ref().is_empty() {
+                    return Err(invalid(
+                        p.points.span().start,
+                        "pedal.points needs at least one [time_s, pedal] point".into(),
+                    ));
+                }
+                let mut pts = Vec::new();
+                let mut last_t = f64::NEG_INFINITY;
+                for pt in p.points.get_ref() {
+                    let [t, v] = *pt.get_ref();
+                    if !(t.is_finite() && t >= 0.0) || t < last_t {
+                        return Err(invalid(
+                            pt.span().start,
+                            format!(
+                                "pedal point time {t} s must be >= 0 and not before the previous point ({last_t} s)"
+                            ),
+                        ));
+                    }
+                    if !(0.0..=1.0).contains(&v) {
+                        return Err(invalid(pt.span().start, format!("pedal value {v} must be within 0..1")));
+                    }
+                    last_t = t;
+                    pts.push((t, v));
+                }
+                PedalProfile::new(pts)
+            }
+        };
+        if file.road.get_ref().is_empty() {
+            return Err(invalid(file.road.span().start, "road needs at least one [[road]] segment".into()));
+        }
+        let mut segments = Vec::new();
+        for seg in file.road.get_ref() {
+            let from_m = *seg.from_m.get_ref();
+            if !from_m.is_finite() {
+                return Err(invalid(
+                    seg.from_m.span().start,
+                    format!("from_m must be a finite distance, got {from_m}"),
+                ));
+            }
+            let (tire, surface) = match (&seg.surface, &seg.burckhardt) {
+                (Some(name), None) => {
+                    let s = tire::surface(name.get_ref()).ok_or_else(|| {
+                        invalid(
+                            name.span().start,
+                            format!("unknown surface '{}' (built-in: {})", name.get_ref(), surface_names()),
+                        )
+                    })?;
+                    (s.tire, s.name.to_string())
+                }
+                (None, Some(c)) => {
+                    let [c1, c2, c3] = *c.get_ref();
+                    if !(c1 > 0.0 && c2 > 0.0 && c3 >= 0.0 && c1.is_finite() && c2.is_finite() && c3.is_finite()) {
+                        return Err(invalid(
+                            c.span().start,
+                            format!("burckhardt needs c1 > 0, c2 > 0, c3 >= 0, got [{c1}, {c2}, {c3}]"),
+                        ));
+                    }
+                    (Burckhardt { c1, c2, c3 }, format!("burckhardt[{c1}, {c2}, {c3}]"))
+                }
+                (Some(name), Some(_)) => {
+                    return Err(invalid(
+                        name.span().start,
+                        "a road segment takes either `surface` or `burckhardt`, not both".into(),
+                    ));
+                }
+                (None, None) => {
+                    return Err(invalid(
+                        seg.from_m.span().start,
+                        "a road segment needs `surface = \"NAME\"` or `burckhardt = [c1, c2, c3]`".into(),
+                    ));
+                }
+            };
+            segments.push(Segment { from_m, tire, surface, side: seg.side });
+        }
+        let road = Road::new(segments).map_err(|e| invalid(file.road.span().start, e.to_string()))?;
+        let name = file.name.unwrap_or_else(|| {
+            path.file_stem().map_or_else(|| "scenario".into(), |s| s.to_string_lossy().into_owned())
+        });
+        Ok(Scenario {
+            name,
+            description: file.description.unwrap_or_default(),
+            initial_speed_mps: v_kph / 3.6,
+            max_time_s,
+            pedal,
+            road,
+        })
+    }
+}
+
+fn uniform(name: &str, surface: &str, kph: f64, max_time_s: f64, description: &str) -> Scenario {
+    let s = tire::surface(surface).unwrap_or(&tire::SURFACES[0]);
+    Scenario {
+        name: name.into(),
+        description: description.into(),
+        initial_speed_mps: kph / 3.6,
+        max_time_s,
+        pedal: PedalProfile::full_at(0.2),
+        road: Road::uniform(s.name, s.tire),
+    }
+}
+
+fn seg(from_m: f64, surface: &str, side: Side) -> Segment {
+    let s = tire::surface(surface).unwrap_or(&tire::SURFACES[0]);
+    Segment { from_m, tire: s.tire, surface: s.name.into(), side }
+}
+
+fn mixed(name: &str, kph: f64, segments: Vec<Segment>, description: &str) -> Scenario {
+    Scenario {
+        name: name.into(),
+        description: description.into(),
+        initial_speed_mps: kph / 3.6,
+        max_time_s: 20.0,
+        pedal: PedalProfile::full_at(0.2),
+        // Built-in segments all start the tracks at 0 m.
+        road: Road::new(segments).unwrap_or_else(|_| Road::uniform("dry-asphalt", tire::SURFACES[0].tire)),
+    }
+}
+
+/// Names of the built-in scenarios.
+pub fn builtin_names() -> Vec<&'static str> {
+    BUILTINS.iter().map(|b| b.0).collect()
+}
+
+/// The built-ins: name and a description.
+pub const BUILTINS: &[(&str, &str)] = &[
+    ("wet-jennite", "the paper's test: full pedal at 0.2 s, 100 km/h on wet jennite (mu 0.5 at slip 0.2)"),
+    ("dry-asphalt", "full stop from 100 km/h on dry asphalt (ECB-torque limited at the front)"),
+    ("wet-asphalt", "full stop from 100 km/h on wet asphalt"),
+    ("dry-concrete", "full stop from 100 km/h on dry concrete"),
+    ("dry-cobblestone", "full stop from 100 km/h on dry cobblestone (peak slip 0.4)"),
+    ("wet-cobblestone", "full stop from 100 km/h on wet cobblestone"),
+    ("snow", "full stop from 100 km/h on snow (peak slip 0.06)"),
+    ("ice", "full stop from 100 km/h on ice (mu 0.05)"),
+    ("high-to-low", "100 km/h, dry asphalt then wet jennite from 25 m (front axle first)"),
+    ("low-to-high", "100 km/h, wet jennite then dry asphalt from 40 m"),
+    ("split-mu", "100 km/h, dry asphalt on the left track, wet jennite on the right"),
+];
+
+/// A built-in scenario by name.
+pub fn builtin(name: &str) -> Option<Scenario> {
+    let desc = BUILTINS.iter().find(|b| b.0 == name)?.1;
+    Some(match name {
+        "high-to-low" => {
+            mixed(name, 100.0, vec![seg(0.0, "dry-asphalt", Side::Both), seg(25.0, "wet-jennite", Side::Both)], desc)
+        }
+        "low-to-high" => {
+            mixed(name, 100.0, vec![seg(0.0, "wet-jennite", Side::Both), seg(40.0, "dry-asphalt", Side::Both)], desc)
+        }
+        "split-mu" => {
+            mixed(name, 100.0, vec![seg(0.0, "dry-asphalt", Side::Left), seg(0.0, "wet-jennite", Side::Right)], desc)
+        }
+        "snow" => uniform(name, name, 100.0, 30.0, desc),
+        "ice" => uniform(name, name, 100.0, 90.0, desc),
+        "wet-cobblestone" => uniform(name, name, 100.0, 20.0, desc),
+        _ => uniform(name, name, 100.0, DEFAULT_MAX_TIME_S, desc),
+    })
+}
+
+/// Whether a built-in runs on one surface everywhere.
+pub fn is_single_surface(s: &Scenario) -> bool {
+    s.road.segments().len() == 1
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<Scenario, ScenarioError> {
+        Scenario::parse(text, Path::new("t.toml"))
+    }
+
+    fn line(r: Result<Scenario, ScenarioError>) -> (usize, String) {
+        match r {
+            Err(ScenarioError::Invalid { line, message, .. }) => (line, message),
+            other => panic!("expected an Invalid error, got {other:?}"),
+        }
+    }
+
+    const GOOD: &str = r#"
+name = "my-stop"
+initial_speed_kph = 100.0
+max_time_s = 15.0
+[pedal]
+points = [[0.0, 0.0], [0.2, 0.0], [0.25, 1.0]]
+[[road]]
+from_m = 0.0
+surface = "wet-asphalt"
+[[road]]
+from_m = 40.0
+burckhardt = [0.4004, 33.708, 0.1204]
+side = "left"
+"#;
+
+    #[test]
+    fn issue_example_parses() {
+        let s = parse(GOOD).unwrap();
+        assert_eq!(s.name, "my-stop");
+        assert!((s.initial_speed_mps - 27.777).abs() < 1e-2);
+        assert_eq!(s.pedal.at(0.225), 0.5);
+        assert_eq!(s.pedal.at(5.0), 1.0);
+        assert_eq!(s.pedal.first_application_s(), Some(0.2));
+        assert_eq!(s.road.tire_at(41.0, true).c1, 0.4004);
+        assert_eq!(s.road.tire_at(41.0, false).c1, 0.857);
+    }
+
+    #[test]
+    fn errors_name_the_line() {
+        assert_eq!(line(parse(&GOOD.replace("\"wet-asphalt\"", "\"lava\""))).0, 9);
+        assert_eq!(line(parse(&GOOD.replace("0.25, 1.0", "0.25, 1.5"))).0, 6);
+        assert_eq!(line(parse(&GOOD.replace("initial_speed_kph = 100.0", "initial_speed_kph = -3"))).0, 3);
+        assert_eq!(line(parse(&GOOD.replace("side = \"left\"", "side = \"up\""))).0, 13);
+        assert_eq!(line(parse(&GOOD.replace("max_time_s", "max_tme_s"))).0, 4);
+        let (l, msg) = line(parse("initial_speed_kph = 50\n[[road]]\nfrom_m = 5.0\nsurface = \"snow\"\n"));
+        assert_eq!(l, 2, "{msg}");
+        assert!(msg.contains("does not cover"), "{msg}");
+    }
+
+    #[test]
+    fn every_builtin_loads() {
+        for name in builtin_names() {
+            let s = Scenario::load(name).unwrap();
+            assert!(s.initial_speed_mps > 20.0 && s.pedal.first_application_s() == Some(0.2), "{name}");
+        }
+        assert!(matches!(Scenario::load("nope"), Err(ScenarioError::Unknown { .. })));
+    }
+}
