@@ -61,6 +61,16 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         bus_latency_ms: u64,
     },
+    /// Run every built-in scenario with `smc` and `none` and print the
+    /// markdown table of docs/RESULTS.md.
+    Results {
+        /// Vehicle, ECB and controller parameters (TOML).
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
+        /// Seed of the sensor noise.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
     /// Print the default configuration as TOML.
     Config,
     /// List the built-in scenarios.
@@ -109,6 +119,22 @@ fn run() -> Result<(), Fail> {
                     println!("  figures                {} SVG files in {}", files.len(), dir.display());
                 }
             }
+            Ok(())
+        }
+        Command::Results { config, seed } => {
+            let base = load_config(config.as_ref())?;
+            let mut reports = Vec::new();
+            for (name, _) in scenario::BUILTINS {
+                let sc = Scenario::load(name).map_err(|e| Fail(2, e.to_string()))?;
+                for kind in [ControllerKind::Smc, ControllerKind::None] {
+                    let mut cfg = base.clone();
+                    cfg.controller.abs.kind = kind;
+                    let started = Instant::now();
+                    let run = sim::run(&cfg, &sc, sim::SimOptions { seed, bus_latency_ms: 0 });
+                    reports.push(Report::from_run(&run, seed, started.elapsed().as_secs_f64()));
+                }
+            }
+            print!("{}", abs_hil::report::results_table(&reports));
             Ok(())
         }
         Command::Config => {

@@ -186,3 +186,33 @@ impl Report {
         o
     }
 }
+
+/// The markdown table of docs/RESULTS.md: one row per report.
+pub fn results_table(reports: &[Report]) -> String {
+    let mut o = String::new();
+    let f3 = |v: Option<f64>| v.map_or("n/a".to_string(), |v| format!("{v:.3}"));
+    let w = |v: &Wheels<f64>| v.iter().map(|x| format!("{x:.2}")).collect::<Vec<_>>().join(" / ");
+    let _ = writeln!(
+        o,
+        "| scenario | controller | stopped | stop (s) | distance (m) | ideal (m) | ratio | adhesion util. | max slip FL/FR/RL/RR | lock s FL/FR/RL/RR | ABS s FL/FR/RL/RR |"
+    );
+    let _ = writeln!(o, "|---|---|---|---|---|---|---|---|---|---|---|");
+    for r in reports {
+        let _ = writeln!(
+            o,
+            "| {} | {} | {} | {:.2} | {:.1} | {:.1} | {:.3} | {} | {} | {} | {} |",
+            r.scenario,
+            r.controller,
+            if r.stopped { "yes" } else { "no" },
+            r.stop_time_s,
+            r.stopping_distance_m,
+            r.ideal_stopping_distance_m,
+            r.stopping_distance_ratio,
+            f3(r.adhesion_utilisation),
+            w(&r.max_slip),
+            w(&r.lock_time_s),
+            w(&r.abs_active_time_s)
+        );
+    }
+    o
+}

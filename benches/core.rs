@@ -1,0 +1,89 @@
+//! Benchmarks of the pure core (criterion): one 4-wheel controller step,
+//! one plant millisecond with its substeps, encode + decode of one cycle's
+//! frames, and a whole wet-jennite stop. Figures in docs/PERFORMANCE.md.
+
+use abs_hil::can::codec::{self, ChassisMsg, DutyMsg, EcbCurrentsMsg, WheelSpeedsMsg};
+use abs_hil::can::E2eSender;
+use abs_hil::config::Config;
+use abs_hil::control::{Controller, ControllerInputs};
+use abs_hil::plant::{road::Road, tire, Plant, PlantInputs};
+use abs_hil::scenario::Scenario;
+use abs_hil::sim::{self, SimOptions};
+use abs_hil::wheel::Wheels;
+use criterion::{black_box, criterion_group, criterion_main, Criterion};
+
+fn controller_step(c: &mut Criterion) {
+    let cfg = Config::default();
+    let mut ctrl = Controller::new(&cfg.controller, &cfg.vehicle);
+    let mut inp = ControllerInputs {
+        wheel_speed_radps: Wheels([58.0, 58.2, 57.5, 57.7]),
+        current_a: Wheels::splat(20.0),
+        long_accel_mps2: -4.9,
+        pedal: 1.0,
+        wheel_ok: Wheels::splat(true),
+        chassis_ok: true,
+    };
+    // Warm the estimator and modes into ABS.
+    for _ in 0..500 {
+        ctrl.step(&inp, 1e-3);
+    }
+    let mut k = 0u32;
+    c.bench_function("controller_step_4_wheels", |b| {
+        b.iter(|| {
+            k = k.wrapping_add(1);
+            inp.wheel_speed_radps.0[0] = 58.0 + f64::from(k % 7) * 0.01;
+            black_box(ctrl.step(black_box(&inp), 1e-3))
+        })
+    });
+}
+
+fn plant_millisecond(c: &mut Criterion) {
+    let cfg = Config::default();
+    let t = tire::surface("wet-jennite").map(|s| s.tire).unwrap_or(tire::SURFACES[0].tire);
+    let fresh =
+        || Plant::new(&cfg.vehicle, &cfg.ecb, &cfg.sensors, &cfg.plant, Road::uniform("wet-jennite", t), 27.0, 1);
+    let mut plant = fresh();
+    let inp = PlantInputs { duty: Wheels::splat(0.5), pedal: 1.0 };
+    c.bench_function("plant_1ms_10_substeps", |b| {
+        b.iter(|| {
+            if plant.truth().stopped {
+                plant = fresh();
+            }
+            black_box(plant.step(black_box(&inp), 1e-3))
+        })
+    });
+}
+
+fn codec_cycle(c: &mut Criterion) {
+    let (mut a, mut b2, mut c2, mut d) =
+        (E2eSender::default(), E2eSender::default(), E2eSender::default(), E2eSender::default());
+    let speeds = WheelSpeedsMsg { speed_radps: Wheels([58.0, 58.1, 57.0, 57.2]) };
+    let currents = EcbCurrentsMsg { current_a: Wheels([20.0, 20.5, 13.0, 13.1]) };
+    let chassis = ChassisMsg { long_accel_mps2: -4.9, pedal: 1.0 };
+    let duty = DutyMsg { duty: Wheels([0.7, 0.7, 0.5, 0.5]), abs_active: Wheels::splat(true) };
+    c.bench_function("encode_decode_one_cycle_4_frames", |bch| {
+        bch.iter(|| {
+            let frames = [
+                codec::encode_wheel_speeds(black_box(&speeds), &mut a),
+                codec::encode_ecb_currents(black_box(&currents), &mut b2),
+                codec::encode_chassis(black_box(&chassis), &mut c2),
+                codec::encode_duty(black_box(&duty), &mut d),
+            ];
+            for f in &frames {
+                black_box(codec::decode(f).ok());
+            }
+        })
+    });
+}
+
+fn whole_stop(c: &mut Criterion) {
+    let cfg = Config::default();
+    let sc = Scenario::load("wet-jennite").expect("built-in");
+    let mut g = c.benchmark_group("whole_stop");
+    g.sample_size(20);
+    g.bench_function("wet_jennite_100kph_smc", |b| b.iter(|| black_box(sim::run(&cfg, &sc, SimOptions::default()))));
+    g.finish();
+}
+
+criterion_group!(benches, controller_step, plant_millisecond, codec_cycle, whole_stop);
+criterion_main!(benches);
