@@ -20,7 +20,8 @@ fn controller_step(c: &mut Criterion) {
         current_a: Wheels::splat(20.0),
         long_accel_mps2: -4.9,
         pedal: 1.0,
-        wheel_ok: Wheels::splat(true),
+        speed_ok: Wheels::splat(true),
+        current_ok: Wheels::splat(true),
         chassis_ok: true,
     };
     // Warm the estimator and modes into ABS.

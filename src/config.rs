@@ -409,19 +409,25 @@ impl Default for ActuatorParams {
     }
 }
 
-/// Freshness and fault handling of the controller node.
+/// Freshness and fault handling of the controller node (docs/hil.md).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FaultParams {
-    /// A 1 ms sensor message older than this is stale.
+    /// A 1 ms sensor message older than this is stale (5 cycles).
     pub sensor_timeout_ms: u32,
     /// Largest alive-counter gap still accepted (1 = none may be lost).
     pub max_counter_gap: u8,
+    /// With the pedal frame stale, the last good pedal is held this long,
+    /// then taken as released.
+    pub pedal_hold_ms: u32,
+    /// Duty per unit pedal on a wheel whose speed is unknown (no ABS, no
+    /// torque map): moderate, open-loop braking the driver still modulates.
+    pub backup_duty_per_pedal: f64,
 }
 
 impl Default for FaultParams {
     fn default() -> Self {
-        Self { sensor_timeout_ms: 5, max_counter_gap: 3 }
+        Self { sensor_timeout_ms: 5, max_counter_gap: 3, pedal_hold_ms: 500, backup_duty_per_pedal: 0.3 }
     }
 }
 
@@ -453,14 +459,39 @@ pub fn line_of(text: &str, pos: usize) -> usize {
     text[..pos.min(text.len())].bytes().filter(|b| *b == b'\n').count() + 1
 }
 
-/// Line of the first `key = ...` in `text`, or 1.
-fn line_of_key(text: &str, key: &str) -> usize {
-    text.lines()
-        .position(|l| {
-            let l = l.trim_start();
-            l.strip_prefix(key).is_some_and(|rest| rest.trim_start().starts_with('='))
-        })
-        .map_or(1, |i| i + 1)
+/// Line of `key = ...` inside table `[section]` of `text`, or 1.
+fn line_of_key(text: &str, section: &str, key: &str) -> usize {
+    let mut in_section = section.is_empty();
+    for (i, line) in text.lines().enumerate() {
+        let l = line.trim_start();
+        if l.starts_with('[') {
+            in_section = l.trim_start_matches('[').trim_end().trim_end_matches(']').trim() == section;
+            continue;
+        }
+        if in_section && l.strip_prefix(key).is_some_and(|rest| rest.trim_start().starts_with('=')) {
+            return i + 1;
+        }
+    }
+    1
+}
+
+/// A value out of range: its table, key and what is wrong.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RangeError {
+    /// The TOML table, e.g. "vehicle" or "controller.abs".
+    pub section: &'static str,
+    /// The key.
+    pub key: &'static str,
+    /// What is wrong.
+    pub message: String,
+}
+
+fn positive(section: &'static str, key: &'static str, value: f64) -> Result<(), RangeError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(RangeError { section, key, message: format!("must be a positive number, got {value}") })
+    }
 }
 
 impl Config {
@@ -471,61 +502,121 @@ impl Config {
     }
 
     /// Parses and checks configuration text; `path` is only used in errors.
+    ///
+    /// The actuator's ECB knowledge follows the file's `[ecb]`: without a
+    /// `[controller.actuator]` table it is derived from it whole (map
+    /// identified, PI tuned, supply and resistance copied); with the table
+    /// but no `torque_map`, the map is identified from it.
     pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
-        let mut cfg: Config = toml::from_str(text).map_err(|e| ConfigError::Invalid {
+        let syntax = |e: toml::de::Error| ConfigError::Invalid {
             path: path.into(),
             line: e.span().map_or(1, |s| line_of(text, s.start)),
             message: e.message().to_string(),
-        })?;
-        // A file that changes the ECB but not the map gets a map identified
-        // from its ECB, like the defaults.
-        if !text.contains("torque_map") {
-            cfg.controller.actuator.torque_map = TorqueMap::identify(&cfg.ecb);
+        };
+        let mut cfg: Config = toml::from_str(text).map_err(syntax)?;
+        let table: toml::Table = toml::from_str(text).map_err(syntax)?;
+        let actuator = table.get("controller").and_then(|c| c.get("actuator"));
+        match actuator {
+            None => cfg.controller.actuator = ActuatorParams::identified(&cfg.ecb),
+            Some(a) if a.get("torque_map").is_none() => {
+                cfg.controller.actuator.torque_map = TorqueMap::identify(&cfg.ecb)
+            }
+            Some(_) => {}
         }
-        cfg.validate().map_err(|(key, message)| ConfigError::Invalid {
+        cfg.validate().map_err(|e| ConfigError::Invalid {
             path: path.into(),
-            line: line_of_key(text, key),
-            message: format!("{key}: {message}"),
+            line: line_of_key(text, e.section, e.key),
+            message: format!("[{}] {}: {}", e.section, e.key, e.message),
         })?;
         Ok(cfg)
     }
 
-    /// Checks physical ranges; on failure names the offending key.
-    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+    /// Checks physical ranges; on failure names the offending table and key.
+    pub fn validate(&self) -> Result<(), RangeError> {
         let v = &self.vehicle;
-        let positive: [(&'static str, f64); 14] = [
-            ("mass_kg", v.mass_kg),
-            ("wheelbase_m", v.wheelbase_m),
-            ("wheel_radius_m", v.wheel_radius_m),
-            ("front_wheel_inertia_kgm2", v.front_wheel_inertia_kgm2),
-            ("rear_wheel_inertia_kgm2", v.rear_wheel_inertia_kgm2),
-            ("supply_voltage_v", self.ecb.supply_voltage_v),
-            ("coil_resistance_ohm", self.ecb.coil_resistance_ohm),
-            ("coil_inductance_h", self.ecb.coil_inductance_h),
-            ("critical_speed_radps", self.ecb.critical_speed_radps),
-            ("slip_speed_floor_mps", self.plant.slip_speed_floor_mps),
-            ("target_slip", self.controller.abs.target_slip),
-            ("phi", self.controller.abs.phi),
-            ("eta", self.controller.abs.eta),
-            ("max_decel_mps2", self.controller.supervisor.max_decel_mps2),
-        ];
-        for (key, value) in positive {
-            if !(value.is_finite() && value > 0.0) {
-                return Err((key, format!("must be a positive number, got {value}")));
+        let e = &self.ecb;
+        let a = &self.controller.actuator;
+        for (section, key, value) in [
+            ("vehicle", "mass_kg", v.mass_kg),
+            ("vehicle", "wheelbase_m", v.wheelbase_m),
+            ("vehicle", "cg_height_m", v.cg_height_m),
+            ("vehicle", "wheel_radius_m", v.wheel_radius_m),
+            ("vehicle", "front_wheel_inertia_kgm2", v.front_wheel_inertia_kgm2),
+            ("vehicle", "rear_wheel_inertia_kgm2", v.rear_wheel_inertia_kgm2),
+            ("ecb", "supply_voltage_v", e.supply_voltage_v),
+            ("ecb", "coil_resistance_ohm", e.coil_resistance_ohm),
+            ("ecb", "coil_inductance_h", e.coil_inductance_h),
+            ("ecb", "peak_torque_nm", e.peak_torque_nm),
+            ("ecb", "critical_speed_radps", e.critical_speed_radps),
+            ("plant", "slip_speed_floor_mps", self.plant.slip_speed_floor_mps),
+            ("plant", "standstill_speed_mps", self.plant.standstill_speed_mps),
+            ("controller.abs", "target_slip", self.controller.abs.target_slip),
+            ("controller.abs", "phi", self.controller.abs.phi),
+            ("controller.abs", "eta", self.controller.abs.eta),
+            ("controller.supervisor", "max_decel_mps2", self.controller.supervisor.max_decel_mps2),
+            ("controller.actuator", "supply_voltage_v", a.supply_voltage_v),
+            ("controller.actuator", "coil_resistance_ohm", a.coil_resistance_ohm),
+            ("controller.actuator", "kp_v_per_a", a.kp_v_per_a),
+            ("controller.actuator", "ki_v_per_as", a.ki_v_per_as),
+            ("controller.estimator", "r_wheel_above", self.controller.estimator.r_wheel_above),
+            ("controller.estimator", "r_wheel_below", self.controller.estimator.r_wheel_below),
+        ] {
+            positive(section, key, value)?;
+        }
+        let range = |section, key, ok: bool, value: String, want: &str| {
+            if ok {
+                Ok(())
+            } else {
+                Err(RangeError { section, key, message: format!("must be {want}, got {value}") })
             }
-        }
-        if !(0.0..=1.0).contains(&v.front_weight_fraction) {
-            return Err(("front_weight_fraction", format!("must be within 0..1, got {}", v.front_weight_fraction)));
-        }
-        if !(1..=1000).contains(&self.plant.substeps) {
-            return Err(("substeps", format!("must be within 1..1000, got {}", self.plant.substeps)));
-        }
-        if self.sensors.tone_wheel_teeth == 0 {
-            return Err(("tone_wheel_teeth", "must be at least 1".into()));
-        }
-        if self.controller.abs.target_slip >= 1.0 {
-            return Err(("target_slip", format!("must be below 1, got {}", self.controller.abs.target_slip)));
-        }
+        };
+        range(
+            "vehicle",
+            "front_weight_fraction",
+            (0.0..=1.0).contains(&v.front_weight_fraction),
+            v.front_weight_fraction.to_string(),
+            "within 0..1",
+        )?;
+        range("ecb", "saturation", e.saturation >= 0.0, e.saturation.to_string(), ">= 0")?;
+        range(
+            "plant",
+            "substeps",
+            (1..=1000).contains(&self.plant.substeps),
+            self.plant.substeps.to_string(),
+            "within 1..1000",
+        )?;
+        range(
+            "sensors",
+            "tone_wheel_teeth",
+            self.sensors.tone_wheel_teeth > 0,
+            self.sensors.tone_wheel_teeth.to_string(),
+            "at least 1",
+        )?;
+        let t = self.controller.abs.target_slip;
+        range("controller.abs", "target_slip", t < 1.0, t.to_string(), "below 1")?;
+        let m = &a.torque_map;
+        range(
+            "controller.actuator.torque_map",
+            "max_speed_radps",
+            m.min_speed_radps > 0.0 && m.max_speed_radps > m.min_speed_radps && m.max_current_a > 0.0,
+            format!("{}..{} rad/s, {} A", m.min_speed_radps, m.max_speed_radps, m.max_current_a),
+            "a speed range 0 < min < max and a positive current",
+        )?;
+        let f = &self.controller.faults;
+        range(
+            "controller.faults",
+            "sensor_timeout_ms",
+            f.sensor_timeout_ms > 0,
+            f.sensor_timeout_ms.to_string(),
+            "at least 1",
+        )?;
+        range(
+            "plant",
+            "duty_timeout_ms",
+            self.plant.duty_timeout_ms > 0,
+            self.plant.duty_timeout_ms.to_string(),
+            "at least 1",
+        )?;
         Ok(())
     }
 
@@ -533,5 +624,49 @@ impl Config {
     pub fn to_toml(&self) -> String {
         // Serialising plain structs of numbers, bools and enums cannot fail.
         toml::to_string_pretty(self).unwrap_or_else(|e| format!("# could not serialise: {e}\n"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<Config, ConfigError> {
+        Config::parse(text, Path::new("c.toml"))
+    }
+
+    #[test]
+    fn a_range_error_names_the_key_in_its_own_table() {
+        // supply_voltage_v exists in [ecb] and [controller.actuator].
+        let text = "[ecb]\nsupply_voltage_v = 36.0\n\n[controller.actuator]\nsupply_voltage_v = 0.0\n";
+        match parse(text) {
+            Err(ConfigError::Invalid { line, message, .. }) => {
+                assert_eq!(line, 5, "{message}");
+                assert!(message.contains("[controller.actuator] supply_voltage_v"), "{message}");
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn the_actuator_follows_the_files_ecb() {
+        let text = "# a comment that mentions torque_map\n[ecb]\ncoil_resistance_ohm = 2.0\npeak_torque_nm = 2000.0\n";
+        let cfg = parse(text).unwrap();
+        let ecb = EcbParams { coil_resistance_ohm: 2.0, peak_torque_nm: 2000.0, ..EcbParams::default() };
+        assert_eq!(cfg.controller.actuator, ActuatorParams::identified(&ecb));
+        // An explicit actuator table keeps its values; only the map is re-identified.
+        let cfg = parse("[ecb]\npeak_torque_nm = 2000.0\n[controller.actuator]\nkp_v_per_a = 5.0\n").unwrap();
+        assert_eq!(cfg.controller.actuator.kp_v_per_a, 5.0);
+        assert_eq!(cfg.controller.actuator.torque_map, TorqueMap::identify(&ecb_with_peak(2000.0)));
+    }
+
+    fn ecb_with_peak(peak: f64) -> EcbParams {
+        EcbParams { peak_torque_nm: peak, ..EcbParams::default() }
+    }
+
+    #[test]
+    fn defaults_round_trip_through_toml() {
+        let d = Config::default();
+        assert_eq!(parse(&d.to_toml()).unwrap(), d);
     }
 }

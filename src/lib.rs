@@ -19,11 +19,15 @@ pub mod bus;
 pub mod can;
 pub mod config;
 pub mod control;
+pub mod hil;
+pub mod linux_can;
 pub mod metrics;
 pub mod node;
 pub mod plant;
 pub mod plot;
 pub mod report;
+#[allow(unsafe_code)] // libc calls for clock_nanosleep, SCHED_FIFO, affinity, mlockall; each has a SAFETY note
+pub mod rt;
 pub mod scenario;
 pub mod sim;
 pub mod wheel;

@@ -89,9 +89,12 @@ pub fn score(cfg: &Config, road: &Road, samples: &[Sample], brake_start_s: f64, 
     let (ideal_d, ideal_t) = ideal_stop(cfg, road, at_brake.speed_mps, at_brake.distance_m);
     let stopping_distance_m = last.distance_m - at_brake.distance_m;
 
-    // R13-H window 45 -> 15 km/h.
-    let t45 = samples.iter().find(|s| s.truth.speed_mps <= 45.0 / 3.6).map(|s| s.truth.time_s);
-    let t15 = samples.iter().find(|s| s.truth.speed_mps <= 15.0 / 3.6).map(|s| s.truth.time_s);
+    // R13-H window 45 -> 15 km/h, under braking only (a run that starts
+    // below 45 km/h has no window).
+    let braking = &samples[start..];
+    let t45 = braking.iter().find(|s| s.truth.speed_mps <= 45.0 / 3.6).map(|s| s.truth.time_s);
+    let t15 = braking.iter().find(|s| s.truth.speed_mps <= 15.0 / 3.6).map(|s| s.truth.time_s);
+    let t45 = t45.filter(|_| at_brake.speed_mps > 45.0 / 3.6);
     let (mut z_al, mut k_m) = (None, None);
     if let (Some(a), Some(b)) = (t45, t15) {
         if b > a {

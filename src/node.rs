@@ -149,6 +149,10 @@ pub struct ControllerNode {
     pub degraded_ticks: u64,
     /// Newest sensor frame's arrival time (bus clock), for latency figures.
     pub newest_sensor_timestamp: Option<std::time::Duration>,
+    /// Times each input went stale (fresh, then older than the timeout):
+    /// wheel speeds, currents, chassis.
+    pub sensor_timeouts: [u64; 3],
+    was_fresh: [bool; 3],
 }
 
 impl ControllerNode {
@@ -173,6 +177,8 @@ impl ControllerNode {
             faults: Faults::default(),
             degraded_ticks: 0,
             newest_sensor_timestamp: None,
+            sensor_timeouts: [0; 3],
+            was_fresh: [false; 3],
         }
     }
 
@@ -237,6 +243,15 @@ impl ControllerNode {
             NodeState::Armed => self.state = NodeState::Running,
             NodeState::Running | NodeState::SafeStop => {}
         }
+        let receivers = [&mut self.rx_speeds, &mut self.rx_currents, &mut self.rx_chassis];
+        for (i, (fresh, rx)) in [speeds_ok, currents_ok, chassis_ok].into_iter().zip(receivers).enumerate() {
+            if self.was_fresh[i] && !fresh {
+                self.sensor_timeouts[i] += 1;
+                // The sender may have restarted with any counter.
+                rx.resync();
+            }
+            self.was_fresh[i] = fresh;
+        }
         self.faults = Faults {
             wheel: Wheels::splat(!(speeds_ok && currents_ok)),
             pedal: !chassis_ok,
@@ -247,18 +262,13 @@ impl ControllerNode {
         if self.faults.any() {
             self.degraded_ticks += 1;
         }
-        for rx in [&mut self.rx_speeds, &mut self.rx_currents, &mut self.rx_chassis] {
-            // After a timeout the first frame back is accepted whatever its counter.
-            if !speeds_ok || !currents_ok || !chassis_ok {
-                rx.resync();
-            }
-        }
         let inputs = ControllerInputs {
             wheel_speed_radps: self.speeds.1.speed_radps,
             current_a: self.currents.1.current_a,
             long_accel_mps2: self.chassis.1.long_accel_mps2,
             pedal: self.chassis.1.pedal,
-            wheel_ok: Wheels::splat(speeds_ok && currents_ok),
+            speed_ok: Wheels::splat(speeds_ok),
+            current_ok: Wheels::splat(currents_ok),
             chassis_ok,
         };
         self.last = self.ctrl.step(&inputs, dt_s);
@@ -330,6 +340,10 @@ pub struct PlantNode {
     pub stats: RxStats,
     /// Times the duty timeout fired (entries into the safe state).
     pub duty_timeouts: u64,
+    /// While set, the plant publishes its sensors but its clock and physics
+    /// stand still (a plant process waiting for its controller to arm).
+    pub hold: bool,
+    elapsed_ticks: u64,
     pedal: f64,
 }
 
@@ -358,8 +372,16 @@ impl PlantNode {
             telemetry: Telemetry::default(),
             stats: RxStats::default(),
             duty_timeouts: 0,
+            hold: false,
+            elapsed_ticks: 0,
             pedal: 0.0,
         }
+    }
+
+    /// Whether the controller has said (in `ControllerStatus`) that it is
+    /// armed or running.
+    pub fn controller_ready(&self) -> bool {
+        matches!(self.telemetry.status.state, NodeState::Armed | NodeState::Running)
     }
 
     /// The plant's true state.
@@ -409,8 +431,13 @@ impl PlantNode {
             self.rx_duty.resync();
         }
         self.telemetry.duty_timed_out = timed_out;
-        let t_s = now_ms as f64 * dt_s;
-        self.pedal = self.scenario.pedal.at(t_s);
+        // Scenario time counts only the ticks the plant has run.
+        let t_s = self.elapsed_ticks as f64 * dt_s;
+        let dt_s = if self.hold { 0.0 } else { dt_s };
+        if !self.hold {
+            self.elapsed_ticks += 1;
+        }
+        self.pedal = if self.hold { 0.0 } else { self.scenario.pedal.at(t_s) };
         let duty = if timed_out {
             match self.settings.duty_timeout_action {
                 DutyTimeoutAction::Off => Wheels::splat(0.0),

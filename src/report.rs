@@ -1,8 +1,9 @@
 //! The report of a run: the JSON object of `--json` and the text report.
 
-use crate::config::ControllerKind;
+use crate::config::{Config, ControllerKind};
 use crate::metrics::{self, Score};
-use crate::sim::{FrameCounts, SimRun};
+use crate::scenario::Scenario;
+use crate::sim::{FrameCounts, Sample, SimRun};
 use crate::wheel::Wheels;
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -57,6 +58,21 @@ pub struct Report {
     pub wall_time_s: f64,
     /// Simulated time over wall time.
     pub real_time_factor: f64,
+    /// Times the plant's duty timeout put the ECB drivers in their safe state.
+    pub duty_timeouts: u64,
+    /// Real-time node statistics (SocketCAN runs only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hil: Option<HilSummary>,
+}
+
+/// Statistics of the real-time nodes of a SocketCAN run.
+#[derive(Debug, Clone, Serialize)]
+pub struct HilSummary {
+    /// The plant node.
+    pub plant: crate::hil::NodeRunStats,
+    /// The controller node, when it ran in the same process (`bench`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub controller: Option<crate::hil::NodeRunStats>,
 }
 
 /// Name of a controller kind as on the command line.
@@ -70,28 +86,52 @@ pub fn controller_name(k: ControllerKind) -> &'static str {
 impl Report {
     /// Scores a run and builds its report.
     pub fn from_run(run: &SimRun, seed: u64, wall_time_s: f64) -> Self {
-        let target = run.config.controller.abs.target_slip;
-        let brake = run.scenario.pedal.first_application_s().unwrap_or(0.0);
-        let s = metrics::score(&run.config, &run.scenario.road, &run.trace.samples, brake, target);
-        let sim_time = run.trace.samples.last().map_or(0.0, |s| s.truth.time_s);
-        Self::new(
-            &run.scenario.name,
-            run.controller,
-            seed,
-            run.scenario.initial_speed_mps,
-            &s,
-            target,
+        Self::from_trace(
+            &run.scenario,
+            controller_name(run.controller),
+            &run.config,
+            &run.trace.samples,
             run.frames,
-            sim_time,
+            seed,
             wall_time_s,
         )
+    }
+
+    /// Scores a recorded trace (in-process or SocketCAN) and builds its report.
+    pub fn from_trace(
+        scenario: &Scenario,
+        controller: &str,
+        cfg: &Config,
+        samples: &[Sample],
+        frames: FrameCounts,
+        seed: u64,
+        wall_time_s: f64,
+    ) -> Self {
+        let target = cfg.controller.abs.target_slip;
+        let brake = scenario.pedal.first_application_s().unwrap_or(0.0);
+        let s = metrics::score(cfg, &scenario.road, samples, brake, target);
+        let sim_time = samples.last().map_or(0.0, |s| s.truth.time_s);
+        let duty_timeouts = samples.windows(2).filter(|w| w[1].duty_timed_out && !w[0].duty_timed_out).count() as u64;
+        let mut r = Self::new(
+            &scenario.name,
+            controller,
+            seed,
+            scenario.initial_speed_mps,
+            &s,
+            target,
+            frames,
+            sim_time,
+            wall_time_s,
+        );
+        r.duty_timeouts = duty_timeouts;
+        r
     }
 
     /// Builds a report from a score.
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         scenario: &str,
-        controller: ControllerKind,
+        controller: &str,
         seed: u64,
         initial_speed_mps: f64,
         s: &Score,
@@ -102,7 +142,7 @@ impl Report {
     ) -> Self {
         Self {
             scenario: scenario.into(),
-            controller: controller_name(controller).into(),
+            controller: controller.into(),
             seed,
             initial_speed_mps,
             stopped: s.stopped,
@@ -124,6 +164,8 @@ impl Report {
             frames_rejected: frames.rejected,
             wall_time_s,
             real_time_factor: if wall_time_s > 0.0 { sim_time_s / wall_time_s } else { f64::INFINITY },
+            duty_timeouts: 0,
+            hil: None,
         }
     }
 

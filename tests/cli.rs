@@ -1,3 +1,4 @@
+#![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
 //! The command line as a user meets it: JSON shape, exit codes, errors
 //! naming the file and line, plots on disk.
 

@@ -1,3 +1,4 @@
+#![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
 //! Closed-loop stops on the in-process bus: the physical outcomes a user of
 //! the bench relies on (slip, lock-up, stopping distance).
 

@@ -1,3 +1,4 @@
+#![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
 //! Every signal of the DBC survives encode/decode at its minimum, maximum
 //! and one resolution step, and the decoded scaling matches the DBC table.
 

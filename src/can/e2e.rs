@@ -109,6 +109,7 @@ pub struct E2eReceiver {
     data_id: u16,
     max_delta: u8,
     last: Option<u8>,
+    any_gap: bool,
     /// Counts so far.
     pub stats: E2eStats,
 }
@@ -117,13 +118,14 @@ impl E2eReceiver {
     /// A receiver that accepts counter gaps of up to `max_delta` (1 = no
     /// frame may be lost).
     pub fn new(data_id: u16, max_delta: u8) -> Self {
-        Self { data_id, max_delta: max_delta.max(1), last: None, stats: E2eStats::default() }
+        Self { data_id, max_delta: max_delta.max(1), last: None, any_gap: false, stats: E2eStats::default() }
     }
 
-    /// Forget the last counter (after a timeout the first frame back is
-    /// accepted whatever its counter).
+    /// After a timeout: the next frame is accepted whatever its counter gap,
+    /// but never with the counter of the last accepted frame, so a sender
+    /// stuck on one counter stays rejected however long it repeats.
     pub fn resync(&mut self) {
-        self.last = None;
+        self.any_gap = true;
     }
 
     /// Checks one payload (counter in the low nibble of byte 1).
@@ -135,7 +137,8 @@ impl E2eReceiver {
                 self.stats.accepted += 1;
                 self.stats.lost += u64::from(lost);
             }
-            E2eCheck::WrongCrc { .. } | E2eCheck::InvalidCounter(_) => self.stats.crc_errors += 1,
+            E2eCheck::WrongCrc { .. } => self.stats.crc_errors += 1,
+            E2eCheck::InvalidCounter(_) => self.stats.sequence_errors += 1,
             E2eCheck::Repeated => self.stats.repeated += 1,
             E2eCheck::WrongSequence { .. } => self.stats.sequence_errors += 1,
         }
@@ -165,6 +168,15 @@ impl E2eReceiver {
             1 => {
                 self.last = Some(counter);
                 E2eCheck::Ok
+            }
+            d if self.any_gap => {
+                self.last = Some(counter);
+                self.any_gap = false;
+                if d == 1 {
+                    E2eCheck::Ok
+                } else {
+                    E2eCheck::OkSomeLost { lost: d - 1 }
+                }
             }
             d if d <= self.max_delta => {
                 self.last = Some(counter);
@@ -225,5 +237,22 @@ mod tests {
         assert_eq!(rx.check(&protected(0x1100, 10)), E2eCheck::Ok);
         assert_eq!(rx.stats, E2eStats { accepted: 4, lost: 1, crc_errors: 2, repeated: 1, sequence_errors: 1 });
         assert_eq!(rx.stats.rejected(), 4);
+    }
+
+    #[test]
+    fn resync_accepts_any_gap_once_but_never_a_stuck_counter() {
+        let mut rx = E2eReceiver::new(0x1100, 2);
+        assert!(rx.check(&protected(0x1100, 5)).accepted());
+        rx.resync();
+        // A stuck sender: the same counter again and again stays rejected.
+        for _ in 0..10 {
+            assert_eq!(rx.check(&protected(0x1100, 5)), E2eCheck::Repeated);
+        }
+        rx.resync();
+        assert_eq!(rx.check(&protected(0x1100, 5)), E2eCheck::Repeated);
+        // A live sender back after a long gap is accepted at once.
+        assert_eq!(rx.check(&protected(0x1100, 12)), E2eCheck::OkSomeLost { lost: 6 });
+        // Then the normal gap limit applies again.
+        assert!(matches!(rx.check(&protected(0x1100, 1)), E2eCheck::WrongSequence { .. }));
     }
 }

@@ -147,13 +147,15 @@ pub struct EcbDriveController {
 
 impl EcbDriveController {
     /// One step: torque command, wheel speed and measured current in, duty
-    /// ratio 0..1 out.
+    /// ratio 0..1 out. `current_meas_a` of `None` (the current frame is
+    /// stale or failed E2E) runs the loop open: feed-forward only, the
+    /// integrator held.
     pub fn step(
         &mut self,
         p: &ActuatorParams,
         torque_cmd_nm: f64,
         omega_radps: f64,
-        current_meas_a: f64,
+        current_meas_a: Option<f64>,
         dt_s: f64,
     ) -> f64 {
         let map = &p.torque_map;
@@ -170,6 +172,9 @@ impl EcbDriveController {
         }
         let i_ref = map.current_for(omega_radps, torque_cmd_nm);
         self.current_ref_a = i_ref;
+        let Some(current_meas_a) = current_meas_a else {
+            return (p.coil_resistance_ohm * i_ref / p.supply_voltage_v).clamp(0.0, 1.0);
+        };
         let err = i_ref - current_meas_a;
         let feed_forward = p.coil_resistance_ohm * i_ref;
         let unsat = feed_forward + p.kp_v_per_a * err + self.integral_v;
@@ -229,13 +234,16 @@ mod tests {
         let decay = (-dt * ecb.coil_resistance_ohm / ecb.coil_inductance_h).exp();
         let t_cmd = 1000.0;
         for _ in 0..300 {
-            let d = c.step(&p, t_cmd, 40.0, i, dt);
+            let d = c.step(&p, t_cmd, 40.0, Some(i), dt);
             let target = d * ecb.full_current_a();
             i = target + (i - target) * decay;
         }
         assert!((i - c.current_ref_a).abs() < 0.05, "i {i} ref {}", c.current_ref_a);
         assert!((p.torque_map.torque_nm(40.0, i) - t_cmd).abs() < 5.0);
-        assert_eq!(c.step(&p, 1e5, 40.0, i, dt), 1.0);
-        assert_eq!(c.step(&p, 0.0, 40.0, i, dt), 0.0);
+        assert_eq!(c.step(&p, 1e5, 40.0, Some(i), dt), 1.0);
+        assert_eq!(c.step(&p, 0.0, 40.0, Some(i), dt), 0.0);
+        // Without a current measurement: feed-forward R i_ref / V.
+        let open = c.step(&p, t_cmd, 40.0, None, dt);
+        assert!((open - p.coil_resistance_ohm * c.current_ref_a / p.supply_voltage_v).abs() < 1e-12);
     }
 }

@@ -75,8 +75,11 @@ impl SpeedEstimator {
                 let k_bias = if braking { 0.0 } else { self.p[(1, 0)] / s };
                 let k = Vector2::new(self.p[(0, 0)] / s, k_bias);
                 self.x += k * (z - pred);
+                // Joseph form: stays symmetric and positive definite even
+                // with the bias gain forced to zero (a suboptimal gain).
                 let h = nalgebra::RowVector2::new(1.0, 0.0);
-                self.p = (Matrix2::identity() - k * h) * self.p;
+                let a = Matrix2::identity() - k * h;
+                self.p = a * self.p * a.transpose() + k * k.transpose() * r;
                 self.wheel_used = true;
             }
         }

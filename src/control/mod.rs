@@ -24,8 +24,10 @@ pub struct ControllerInputs {
     pub long_accel_mps2: f64,
     /// Pedal travel 0..1.
     pub pedal: f64,
-    /// Per wheel: speed and current are fresh and passed E2E.
-    pub wheel_ok: Wheels<bool>,
+    /// Per wheel: the speed is fresh and passed E2E.
+    pub speed_ok: Wheels<bool>,
+    /// Per wheel: the coil current is fresh and passed E2E.
+    pub current_ok: Wheels<bool>,
     /// Pedal and accelerometer are fresh and passed E2E.
     pub chassis_ok: bool,
 }
@@ -62,6 +64,7 @@ pub struct Controller {
     drives: [EcbDriveController; 4],
     accel_filtered_mps2: f64,
     last_pedal: f64,
+    pedal_stale_s: f64,
 }
 
 /// Time constant of the accelerometer filter used for load transfer.
@@ -81,6 +84,7 @@ impl Controller {
             drives: Default::default(),
             accel_filtered_mps2: 0.0,
             last_pedal: 0.0,
+            pedal_stale_s: 0.0,
         }
     }
 
@@ -90,14 +94,29 @@ impl Controller {
     }
 
     /// One control period.
+    ///
+    /// Degraded modes (docs/hil.md): a wheel with no valid speed gets no ABS
+    /// and an open-loop backup duty (pedal x `backup_duty_per_pedal`); a
+    /// wheel with no valid current runs its current loop open
+    /// (feed-forward); a stale pedal is held for `pedal_hold_ms`, then taken
+    /// as released.
     pub fn step(&mut self, inp: &ControllerInputs, dt_s: f64) -> ControllerOutputs {
         let v = &self.vehicle;
         let p = &self.params;
         let r = v.wheel_radius_m;
         let inertia = v.wheel_inertia_kgm2();
 
-        // Pedal: hold the last good value while the chassis frame is stale.
-        let pedal = if inp.chassis_ok { inp.pedal } else { self.last_pedal };
+        let pedal = if inp.chassis_ok {
+            self.pedal_stale_s = 0.0;
+            inp.pedal
+        } else {
+            self.pedal_stale_s += dt_s;
+            if self.pedal_stale_s * 1000.0 > f64::from(p.faults.pedal_hold_ms) {
+                0.0
+            } else {
+                self.last_pedal
+            }
+        };
         self.last_pedal = pedal;
         let driver = supervisor::driver_torques_nm(
             &p.supervisor,
@@ -109,7 +128,7 @@ impl Controller {
         // Vehicle speed from the fastest valid wheel and the accelerometer.
         let fastest = Wheel::ALL
             .into_iter()
-            .filter(|w| inp.wheel_ok[*w])
+            .filter(|w| inp.speed_ok[*w])
             .map(|w| inp.wheel_speed_radps[w] * r)
             .fold(None, |m: Option<f64>, s| Some(m.map_or(s, |m| m.max(s))));
         let accel = if inp.chassis_ok { inp.long_accel_mps2 } else { self.accel_filtered_mps2 };
@@ -133,7 +152,7 @@ impl Controller {
             let tb = p.actuator.torque_map.torque_nm(inp.wheel_speed_radps[w], inp.current_a[w]);
             let observed = self.observers[i].step(inp.wheel_speed_radps[w], tb, inertia[w], loads[w], r, dt_s);
             out.mu_est[w] = observed;
-            mu[w] = if abs_p.estimate_alpha && inp.wheel_ok[w] {
+            mu[w] = if abs_p.estimate_alpha && inp.speed_ok[w] && inp.current_ok[w] {
                 observed
             } else {
                 abs::piecewise_mu(abs_p.alpha, out.slip[w], abs_p.target_slip)
@@ -142,6 +161,14 @@ impl Controller {
         let total_force: f64 = Wheel::ALL.into_iter().map(|w| mu[w] * loads[w]).sum();
 
         for (i, w) in Wheel::ALL.into_iter().enumerate() {
+            if !inp.speed_ok[w] {
+                // No speed: neither slip nor the torque map can be evaluated.
+                self.modes[i].active = false;
+                out.torque_cmd_nm[w] = driver[w];
+                out.duty[w] = (pedal * p.faults.backup_duty_per_pedal).clamp(0.0, 1.0);
+                out.current_ref_a[w] = 0.0;
+                continue;
+            }
             let cmd = match abs_p.kind {
                 ControllerKind::None => driver[w],
                 ControllerKind::Smc => {
@@ -159,21 +186,14 @@ impl Controller {
                             total_tire_force_n: total_force,
                         },
                     );
-                    // A wheel whose sensors cannot be trusted gets no ABS
-                    // modulation, only the driver's torque limited to what
-                    // keeps a wheel below lock on a low-friction road.
-                    if inp.wheel_ok[w] {
-                        let available = p.actuator.torque_map.max_torque_nm(inp.wheel_speed_radps[w]);
-                        self.modes[i].step(abs_p, driver[w], available, smc, out.slip[w], speed, dt_s)
-                    } else {
-                        self.modes[i].active = false;
-                        driver[w]
-                    }
+                    let available = p.actuator.torque_map.max_torque_nm(inp.wheel_speed_radps[w]);
+                    self.modes[i].step(abs_p, driver[w], available, smc, out.slip[w], speed, dt_s)
                 }
             };
             out.abs_active[w] = self.modes[i].active && abs_p.kind == ControllerKind::Smc;
             out.torque_cmd_nm[w] = cmd;
-            out.duty[w] = self.drives[i].step(&p.actuator, cmd, inp.wheel_speed_radps[w], inp.current_a[w], dt_s);
+            let current = inp.current_ok[w].then_some(inp.current_a[w]);
+            out.duty[w] = self.drives[i].step(&p.actuator, cmd, inp.wheel_speed_radps[w], current, dt_s);
             out.current_ref_a[w] = self.drives[i].current_ref_a;
         }
         out

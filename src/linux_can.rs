@@ -1,0 +1,302 @@
+//! SocketCAN backend of [`CanBus`] (Linux only at run time; it compiles
+//! anywhere the socketcan crate does, and only opening a socket fails on a
+//! kernel without CAN).
+//!
+//! - non-blocking raw socket, per-node receive filters, kernel receive
+//!   timestamps (`SO_TIMESTAMP`);
+//! - error frames decoded (by class) and counted, never passed to the node;
+//! - `ENOBUFS`/`EAGAIN` on write (txqueuelen full): retried a bounded number
+//!   of times without sleeping, then the frame is dropped and counted;
+//! - an interface that goes down (or away) is survived: the socket is closed
+//!   and reopened with exponential backoff, and the events are counted for
+//!   the caller to report. Nothing here allocates or formats after `open`.
+
+use crate::bus::{CanBus, Received};
+use crate::can::CanFrame;
+use embedded_can::Frame as _;
+use socketcan::{CanFilter, CanSocket, Socket, SocketOptions};
+use std::io;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+/// Error-frame classes, in the bit order of `linux/can/error.h`.
+pub const ERROR_CLASSES: [&str; 9] = [
+    "tx-timeout",
+    "lost-arbitration",
+    "controller",
+    "protocol",
+    "transceiver",
+    "no-ack",
+    "bus-off",
+    "bus-error",
+    "restarted",
+];
+
+/// Counts of one socket.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SocketStats {
+    /// Frames written.
+    pub tx: u64,
+    /// Data frames read.
+    pub rx: u64,
+    /// Writes retried after ENOBUFS/EAGAIN.
+    pub tx_retries: u64,
+    /// Frames dropped after the retries, or while the link was down.
+    pub tx_dropped: u64,
+    /// Error frames received.
+    pub error_frames: u64,
+    /// Error frames per class ([`ERROR_CLASSES`]).
+    pub error_classes: [u64; 9],
+    /// Times the link was found down (or the interface gone).
+    pub link_down_events: u64,
+    /// Successful reopens after a link-down.
+    pub reopens: u64,
+    /// Whether the socket is open now.
+    pub up: bool,
+}
+
+/// Why a socket could not be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum SocketCanError {
+    /// `socket(AF_CAN)` or bind failed.
+    #[error("cannot open CAN interface '{iface}': {source}{hint}")]
+    Open {
+        /// The interface.
+        iface: String,
+        /// The OS error.
+        source: io::Error,
+        /// A hint for the common causes.
+        hint: &'static str,
+    },
+    /// Setting a socket option failed.
+    #[error("CAN interface '{iface}': cannot set {what}: {source}")]
+    Option {
+        /// The interface.
+        iface: String,
+        /// Which option.
+        what: &'static str,
+        /// The OS error.
+        source: io::Error,
+    },
+    /// The link is down; the frame was dropped (counted).
+    #[error("CAN link is down; frame dropped")]
+    Down,
+}
+
+/// Writes retried this many times after ENOBUFS before the frame is dropped.
+pub const TX_RETRIES: u32 = 3;
+const BACKOFF_MIN: Duration = Duration::from_millis(50);
+const BACKOFF_MAX: Duration = Duration::from_secs(2);
+
+/// A SocketCAN endpoint.
+#[derive(Debug)]
+pub struct SocketCanBus {
+    iface: String,
+    filters: Vec<CanFilter>,
+    sock: Option<CanSocket>,
+    backoff: Duration,
+    retry_at: Option<Instant>,
+    /// Counts.
+    pub stats: SocketStats,
+}
+
+fn open_socket(iface: &str, filters: &[CanFilter]) -> Result<CanSocket, SocketCanError> {
+    let sock = CanSocket::open(iface).map_err(|source| {
+        let hint = match source.raw_os_error() {
+            Some(libc::EAFNOSUPPORT) => " (this kernel has no CAN support: use scripts/vcan-run.sh, see docs/vcan.md)",
+            Some(libc::ENODEV) => " (no such interface: create it, e.g. scripts/vcan.sh, or `ip link set can0 up type can bitrate 1000000`)",
+            Some(libc::EPERM) | Some(libc::EACCES) => " (permission denied)",
+            _ => "",
+        };
+        SocketCanError::Open { iface: iface.into(), source, hint }
+    })?;
+    let opt =
+        |what, r: io::Result<()>| r.map_err(|source| SocketCanError::Option { iface: iface.into(), what, source });
+    opt("non-blocking mode", sock.set_nonblocking(true))?;
+    if filters.is_empty() {
+        opt("receive filter", sock.set_filter_accept_all())?;
+    } else {
+        opt("receive filter", sock.set_filters(filters))?;
+    }
+    opt("error filter", sock.set_error_filter_accept_all())?;
+    opt("receive timestamps", sock.set_recv_timestamp(true))?;
+    Ok(sock)
+}
+
+fn link_gone(e: &io::Error) -> bool {
+    matches!(e.raw_os_error(), Some(libc::ENETDOWN) | Some(libc::ENODEV) | Some(libc::ENXIO) | Some(libc::EBADF))
+}
+
+impl SocketCanBus {
+    /// Opens `iface`, receiving only the standard identifiers in `ids`
+    /// (all frames if empty) plus error frames.
+    pub fn open(iface: &str, ids: &[u32]) -> Result<Self, SocketCanError> {
+        let filters: Vec<CanFilter> = ids.iter().map(|id| CanFilter::new(*id, 0x7FF)).collect();
+        let sock = open_socket(iface, &filters)?;
+        Ok(Self {
+            iface: iface.into(),
+            filters,
+            sock: Some(sock),
+            backoff: BACKOFF_MIN,
+            retry_at: None,
+            stats: SocketStats { up: true, ..SocketStats::default() },
+        })
+    }
+
+    /// The interface name.
+    pub fn iface(&self) -> &str {
+        &self.iface
+    }
+
+    fn mark_down(&mut self) {
+        if self.sock.take().is_some() {
+            self.stats.link_down_events += 1;
+        }
+        self.stats.up = false;
+        self.retry_at = Some(Instant::now() + self.backoff);
+    }
+
+    /// Reopens a closed socket once its backoff has passed.
+    fn revive(&mut self) {
+        if self.sock.is_some() {
+            return;
+        }
+        if self.retry_at.is_some_and(|t| Instant::now() < t) {
+            return;
+        }
+        match open_socket(&self.iface, &self.filters) {
+            Ok(s) => {
+                self.sock = Some(s);
+                self.stats.reopens += 1;
+                self.stats.up = true;
+                self.backoff = BACKOFF_MIN;
+                self.retry_at = None;
+            }
+            Err(_) => {
+                self.backoff = (self.backoff * 2).min(BACKOFF_MAX);
+                self.retry_at = Some(Instant::now() + self.backoff);
+            }
+        }
+    }
+
+    fn count_error(&mut self, bits: u32) {
+        self.stats.error_frames += 1;
+        for (i, c) in self.stats.error_classes.iter_mut().enumerate() {
+            if bits & (1 << i) != 0 {
+                *c += 1;
+            }
+        }
+    }
+}
+
+fn to_socketcan(frame: &CanFrame) -> Option<socketcan::CanFrame> {
+    socketcan::CanFrame::new(frame.id(), frame.data())
+}
+
+impl CanBus for SocketCanBus {
+    type Error = SocketCanError;
+
+    fn send(&mut self, frame: &CanFrame) -> Result<(), Self::Error> {
+        self.revive();
+        let Some(out) = to_socketcan(frame) else { return Ok(()) };
+        let mut tries = 0;
+        loop {
+            let Some(sock) = self.sock.as_ref() else {
+                self.stats.tx_dropped += 1;
+                return Err(SocketCanError::Down);
+            };
+            match sock.write_frame(&out) {
+                Ok(()) => {
+                    self.stats.tx += 1;
+                    return Ok(());
+                }
+                Err(e) if e.raw_os_error() == Some(libc::ENOBUFS) || e.kind() == io::ErrorKind::WouldBlock => {
+                    if tries >= TX_RETRIES {
+                        self.stats.tx_dropped += 1;
+                        return Ok(());
+                    }
+                    tries += 1;
+                    self.stats.tx_retries += 1;
+                    std::hint::spin_loop();
+                }
+                Err(e) if link_gone(&e) => {
+                    self.mark_down();
+                    self.stats.tx_dropped += 1;
+                    return Err(SocketCanError::Down);
+                }
+                Err(_) => {
+                    self.stats.tx_dropped += 1;
+                    return Ok(());
+                }
+            }
+        }
+    }
+
+    fn try_recv(&mut self) -> Result<Option<Received>, Self::Error> {
+        self.revive();
+        loop {
+            let Some(sock) = self.sock.as_ref() else { return Ok(None) };
+            match sock.read_frame_with_timestamp() {
+                Ok((socketcan::CanFrame::Data(f), ts)) => {
+                    self.stats.rx += 1;
+                    let Some(frame) = CanFrame::from_parts(f.id(), f.data()) else { continue };
+                    let timestamp = ts.duration_since(UNIX_EPOCH).unwrap_or_default();
+                    return Ok(Some(Received { frame, timestamp }));
+                }
+                Ok((socketcan::CanFrame::Error(e), _)) => self.count_error(e.error_bits()),
+                Ok((socketcan::CanFrame::Remote(_), _)) => {}
+                Err(e) if e.kind() == io::ErrorKind::WouldBlock => return Ok(None),
+                Err(e) if link_gone(&e) => {
+                    self.mark_down();
+                    return Ok(None);
+                }
+                // A frame the kernel delivered without a timestamp, or a
+                // transient error: skip it; the node's freshness check sees
+                // any lasting loss.
+                Err(_) => return Ok(None),
+            }
+        }
+    }
+}
+
+/// Wall-clock time as a duration since the Unix epoch, the clock of
+/// `SO_TIMESTAMP` receive timestamps.
+pub fn wall_clock() -> Duration {
+    SystemTime::now().duration_since(UNIX_EPOCH).unwrap_or_default()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn opening_without_can_support_is_a_clear_error_not_a_panic() {
+        // On a kernel without CAN this is EAFNOSUPPORT; with CAN but no such
+        // interface, ENODEV. Either way an error that names the interface.
+        let err = SocketCanBus::open("nosuchcan9", &[0x100]).unwrap_err();
+        let msg = err.to_string();
+        assert!(msg.contains("nosuchcan9"), "{msg}");
+    }
+
+    #[test]
+    fn error_classes_are_counted_by_bit() {
+        let mut bus = SocketCanBus {
+            iface: "x".into(),
+            filters: Vec::new(),
+            sock: None,
+            backoff: BACKOFF_MIN,
+            retry_at: Some(Instant::now() + Duration::from_secs(3600)),
+            stats: SocketStats::default(),
+        };
+        bus.count_error(0x0040 | 0x0020); // bus-off + no-ack
+        bus.count_error(0x0004); // controller
+        assert_eq!(bus.stats.error_frames, 2);
+        assert_eq!(bus.stats.error_classes[6], 1);
+        assert_eq!(bus.stats.error_classes[5], 1);
+        assert_eq!(bus.stats.error_classes[2], 1);
+        // Down link: sends are dropped and counted, never block or panic.
+        let f = CanFrame::from_parts(embedded_can::StandardId::new(0x80).unwrap(), &[0; 8]).unwrap();
+        assert!(bus.send(&f).is_err());
+        assert_eq!(bus.stats.tx_dropped, 1);
+        assert_eq!(bus.try_recv().unwrap(), None);
+    }
+}

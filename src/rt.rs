@@ -1,0 +1,217 @@
+//! The real-time loop runner shared by both nodes: a dedicated thread on
+//! absolute deadlines (`clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)`),
+//! optional SCHED_FIFO priority, CPU affinity and memory locking, each with
+//! a warning and a fallback when not permitted.
+//!
+//! The tick itself is the caller's closure; the runner neither allocates nor
+//! formats while looping. Wake-up lateness goes out sample by sample through
+//! a wait-free SPSC ring ([`rtrb`]) for the non-real-time side to histogram;
+//! missed deadlines are counted, never hidden: a tick that starts one or
+//! more whole periods late counts each skipped period, and the schedule
+//! keeps its phase instead of bursting to catch up.
+
+use rtrb::Producer;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// How the loop runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RtOptions {
+    /// Tick rate.
+    pub rate_hz: u32,
+    /// SCHED_FIFO priority (1..99), if asked for.
+    pub rt_priority: Option<i32>,
+    /// Pin the thread to this CPU, if asked for.
+    pub cpu: Option<usize>,
+    /// mlockall(MCL_CURRENT | MCL_FUTURE) before looping.
+    pub lock_memory: bool,
+}
+
+impl Default for RtOptions {
+    fn default() -> Self {
+        Self { rate_hz: 1000, rt_priority: None, cpu: None, lock_memory: false }
+    }
+}
+
+impl RtOptions {
+    /// Period in nanoseconds.
+    pub fn period_ns(&self) -> u64 {
+        1_000_000_000 / u64::from(self.rate_hz.max(1))
+    }
+}
+
+/// Whether the loop goes on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Flow {
+    /// Run the next tick.
+    Continue,
+    /// Stop after this tick.
+    Stop,
+}
+
+/// Counts of a finished loop.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct RtReport {
+    /// Ticks run.
+    pub cycles: u64,
+    /// Deadlines missed (whole periods skipped).
+    pub missed_deadlines: u64,
+    /// Lateness samples that did not fit the ring (the reader fell behind).
+    pub lateness_dropped: u64,
+    /// What could not be set up (priority, affinity, memory lock).
+    pub warnings: Vec<String>,
+}
+
+/// CLOCK_MONOTONIC in nanoseconds.
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+fn sleep_until_ns(deadline_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    loop {
+        // SAFETY: `ts` is a valid timespec; a null remainder is allowed with TIMER_ABSTIME.
+        let rc =
+            unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut()) };
+        // Restart after a signal: the deadline is absolute, so this is exact.
+        if rc != libc::EINTR {
+            return;
+        }
+    }
+}
+
+/// Applies affinity, priority and memory locking to the calling thread;
+/// returns a warning for each that failed (the loop then runs without it).
+pub fn setup_thread(opts: &RtOptions) -> Vec<String> {
+    let mut warnings = Vec::new();
+    if let Some(cpu) = opts.cpu.filter(|c| *c >= libc::CPU_SETSIZE as usize) {
+        warnings
+            .push(format!("--cpu {cpu}: beyond the {} CPUs a cpu_set_t holds; running on any CPU", libc::CPU_SETSIZE));
+    } else if let Some(cpu) = opts.cpu {
+        // SAFETY: cpu_set_t is plain data and `cpu` < CPU_SETSIZE (checked above),
+        // so CPU_SET stays inside it.
+        let rc = unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(cpu, &mut set);
+            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
+        };
+        if rc != 0 {
+            warnings.push(format!(
+                "--cpu {cpu}: sched_setaffinity failed ({}); running on any CPU",
+                std::io::Error::last_os_error()
+            ));
+        }
+    }
+    if let Some(prio) = opts.rt_priority {
+        let param = libc::sched_param { sched_priority: prio };
+        // SAFETY: `param` is a valid sched_param; pid 0 is the calling thread.
+        let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+        if rc != 0 {
+            warnings.push(format!(
+                "--rt-priority {prio}: SCHED_FIFO not permitted ({}); running SCHED_OTHER. \
+                 Needs root, CAP_SYS_NICE or an rtprio limit (see docs/hil.md)",
+                std::io::Error::last_os_error()
+            ));
+        }
+    }
+    if opts.lock_memory {
+        // SAFETY: mlockall takes flags only.
+        let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+        if rc != 0 {
+            warnings.push(format!(
+                "--mlock: mlockall failed ({}); pages may fault in the loop (raise RLIMIT_MEMLOCK)",
+                std::io::Error::last_os_error()
+            ));
+        }
+    }
+    warnings
+}
+
+/// Runs `tick(index)` every period on absolute deadlines until it returns
+/// [`Flow::Stop`] or `stop` is set. Each tick's wake-up lateness in
+/// nanoseconds (saturated to u32) is pushed to `lateness`.
+pub fn run_loop(
+    opts: &RtOptions,
+    stop: &AtomicBool,
+    lateness: &mut Producer<u32>,
+    mut tick: impl FnMut(u64) -> Flow,
+) -> RtReport {
+    let period = opts.period_ns();
+    let mut report = RtReport::default();
+    let mut deadline = monotonic_ns() + period;
+    let mut index = 0u64;
+    loop {
+        sleep_until_ns(deadline);
+        let late = monotonic_ns().saturating_sub(deadline);
+        if lateness.push(late.min(u64::from(u32::MAX)) as u32).is_err() {
+            report.lateness_dropped += 1;
+        }
+        if late >= period {
+            // Skip the periods we slept through, keeping the phase.
+            let skipped = late / period;
+            report.missed_deadlines += skipped;
+            deadline += skipped * period;
+        }
+        let flow = tick(index);
+        report.cycles += 1;
+        index += 1;
+        deadline += period;
+        if flow == Flow::Stop || stop.load(Ordering::Relaxed) {
+            return report;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn loop_runs_the_asked_number_of_ticks_and_reports_every_wakeup() {
+        let stop = AtomicBool::new(false);
+        let (mut tx, mut rx) = rtrb::RingBuffer::new(1024);
+        let opts = RtOptions { rate_hz: 2000, ..RtOptions::default() };
+        let mut seen = Vec::new();
+        let report = run_loop(&opts, &stop, &mut tx, |i| {
+            seen.push(i);
+            if i == 49 {
+                Flow::Stop
+            } else {
+                Flow::Continue
+            }
+        });
+        assert_eq!(report.cycles, 50);
+        assert_eq!(seen, (0..50).collect::<Vec<_>>());
+        // One lateness sample per tick, whatever the scheduler did.
+        let mut n = 0;
+        while rx.pop().is_ok() {
+            n += 1;
+        }
+        assert_eq!(n, 50);
+        assert_eq!(report.lateness_dropped, 0);
+    }
+
+    #[test]
+    fn stop_flag_ends_the_loop() {
+        let stop = AtomicBool::new(true);
+        let (mut tx, _rx) = rtrb::RingBuffer::new(4);
+        let r = run_loop(&RtOptions::default(), &stop, &mut tx, |_| Flow::Continue);
+        assert_eq!(r.cycles, 1);
+    }
+
+    #[test]
+    fn unpermitted_settings_warn_instead_of_failing() {
+        // A CPU this machine does not have: the syscall refuses it.
+        let w = setup_thread(&RtOptions { cpu: Some(1000), ..RtOptions::default() });
+        assert_eq!(w.len(), 1, "{w:?}");
+        assert!(w[0].contains("--cpu 1000"));
+        // Beyond a cpu_set_t: refused before the call (CPU_SET would panic).
+        let w = setup_thread(&RtOptions { cpu: Some(4095), ..RtOptions::default() });
+        assert!(w.len() == 1 && w[0].contains("--cpu 4095"), "{w:?}");
+    }
+}

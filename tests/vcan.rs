@@ -1,0 +1,322 @@
+#![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
+//! Tests over real SocketCAN on `vcan0`.
+//!
+//! `scripts/test.sh` runs this binary through `scripts/vcan-run.sh`, which
+//! brings vcan0 up natively or inside a QEMU guest (docs/vcan.md). Without
+//! vcan0 every test fails: it is never skipped.
+//!
+//! Timing: the guest is software-emulated and its 1 kHz loops miss
+//! deadlines (p99 wake-up lateness of a few ms), so the physical bounds here
+//! are looser than the in-process ones where jitter justifies it, and no
+//! test asserts a timing figure. Synchronisation is on what the processes
+//! print, never on sleeps.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::mpsc::{self, Receiver};
+use std::time::{Duration, Instant};
+
+const IFACE: &str = "vcan0";
+const BIN: &str = env!("CARGO_BIN_EXE_abs-hil");
+/// Longest wait for a line from a node (the guest is slow, not stuck).
+const WAIT: Duration = Duration::from_secs(60);
+
+fn require_vcan() {
+    if let Err(e) = abs_hil::linux_can::SocketCanBus::open(IFACE, &[]) {
+        panic!(
+            "{IFACE} is not available ({e}). These tests need real SocketCAN: run them with \
+             `scripts/test.sh` (or `scripts/vcan-run.sh`), which provides {IFACE} natively or in a QEMU guest."
+        );
+    }
+}
+
+/// A node process whose stderr is read line by line on a thread.
+struct Node {
+    child: Child,
+    lines: Receiver<String>,
+    seen: Vec<String>,
+}
+
+impl Node {
+    fn start(args: &[&str]) -> Node {
+        let mut child = Command::new(BIN)
+            .args(args)
+            .env("RUST_LOG", "info")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start abs-hil");
+        let err = child.stderr.take().unwrap();
+        let (tx, lines) = mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(err).lines().map_while(Result::ok) {
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        Node { child, lines, seen: Vec::new() }
+    }
+
+    /// Waits until a stderr line satisfies `pred`; returns it.
+    fn wait_for(&mut self, what: &str, pred: impl Fn(&str) -> bool) -> String {
+        let end = Instant::now() + WAIT;
+        loop {
+            let left = end.saturating_duration_since(Instant::now());
+            match self.lines.recv_timeout(left) {
+                Ok(l) => {
+                    self.seen.push(l.clone());
+                    if pred(&l) {
+                        return l;
+                    }
+                }
+                Err(_) => panic!("no '{what}' from the node within {WAIT:?}; its stderr:\n{}", self.seen.join("\n")),
+            }
+        }
+    }
+
+    fn signal(&self, sig: &str) {
+        let ok = Command::new("kill").args([sig, &self.child.id().to_string()]).status().unwrap().success();
+        assert!(ok, "kill {sig} failed");
+    }
+
+    /// Waits for exit; returns stdout, exit status and all of stderr.
+    fn finish(mut self) -> (Output, String) {
+        let out = self.child.wait_with_output().unwrap();
+        while let Ok(l) = self.lines.recv_timeout(Duration::from_secs(5)) {
+            self.seen.push(l);
+        }
+        (out, self.seen.join("\n"))
+    }
+}
+
+fn json(out: &Output) -> serde_json::Value {
+    let text = String::from_utf8_lossy(&out.stdout);
+    serde_json::from_str(text.trim()).unwrap_or_else(|e| panic!("not one JSON object ({e}): {text}"))
+}
+
+fn wheels(v: &serde_json::Value, key: &str) -> Vec<f64> {
+    v[key].as_array().unwrap_or_else(|| panic!("{key} missing")).iter().map(|x| x.as_f64().unwrap()).collect()
+}
+
+/// The in-process test's physical assertions for a wet-jennite stop with
+/// smc, loosened for jitter: ratio 1.15 instead of 1.10 (the acceptance
+/// bound of the SocketCAN issue), ABS-mode mean front slip 0.2 +/- 0.07.
+fn assert_good_wet_jennite_stop(r: &serde_json::Value, who: &str) {
+    assert_eq!(r["stopped"], true, "{who}: did not stop: {r}");
+    for (w, t) in wheels(r, "lock_time_s").iter().enumerate() {
+        assert!(*t <= 0.1, "{who}: wheel {w} locked {t} s");
+    }
+    let ratio = r["stopping_distance_ratio"].as_f64().unwrap();
+    assert!(ratio <= 1.15, "{who}: stopping distance ratio {ratio}");
+    for w in 0..2 {
+        let mean = r["mean_abs_slip"][w].as_f64().unwrap_or_else(|| panic!("{who}: front ABS never active"));
+        assert!((mean - 0.2).abs() <= 0.07, "{who}: front mean slip in ABS {mean}");
+    }
+}
+
+#[test]
+fn bench_completes_a_wet_jennite_stop_over_vcan() {
+    require_vcan();
+    let out =
+        Command::new(BIN).args(["bench", "--iface", IFACE, "--scenario", "wet-jennite", "--json"]).output().unwrap();
+    assert!(out.status.success(), "bench failed: {}", String::from_utf8_lossy(&out.stderr));
+    let r = json(&out);
+    assert_good_wet_jennite_stop(&r, "bench");
+    let c = &r["hil"]["controller"];
+    assert!(c["cycles"].as_u64().unwrap() > 5000, "{c}");
+    assert!(c["sensor_to_duty_latency"]["count"].as_u64().unwrap() > 1000, "latency measured: {c}");
+    assert!(r["frames_received"].as_u64().unwrap() > 20_000, "frames crossed the bus: {r}");
+}
+
+#[test]
+fn plant_and_controller_processes_complete_a_stop() {
+    require_vcan();
+    let mut ctrl = Node::start(&["controller", "--iface", IFACE, "--json"]);
+    ctrl.wait_for("controller started", |l| l.contains("controller started"));
+    let plant =
+        Node::start(&["plant", "--iface", IFACE, "--scenario", "wet-jennite", "--json", "--controller-label", "smc"]);
+    let (pout, perr) = plant.finish();
+    assert!(pout.status.success(), "plant failed:\n{perr}");
+    assert!(!perr.contains("panicked"), "{perr}");
+    let r = json(&pout);
+    assert_good_wet_jennite_stop(&r, "plant+controller");
+    assert_eq!(r["controller"], "smc");
+
+    ctrl.signal("-TERM");
+    let (cout, cerr) = ctrl.finish();
+    assert!(cout.status.success(), "controller exit: {cerr}");
+    let s = json(&cout);
+    assert!(s["cycles"].as_u64().unwrap() > 5000, "{s}");
+    for key in ["missed_deadlines", "lateness", "sensor_to_duty_latency", "rejected_e2e", "sensor_timeouts"] {
+        assert!(s.get(key).is_some(), "controller summary lacks {key}: {s}");
+    }
+    assert!(s["lateness"]["p99_us"].as_f64().is_some() && s["sensor_to_duty_latency"]["p50_us"].as_f64().is_some());
+}
+
+/// Runs `candump -L vcan0` into `file` around `f` (with a 16 MiB socket
+/// buffer: the emulated guest is slow to schedule candump).
+fn with_candump(file: &Path, f: impl FnOnce()) {
+    let log = std::fs::File::create(file).unwrap();
+    let mut dump = Command::new("candump")
+        .args(["-L", IFACE])
+        .stdout(log)
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("candump (can-utils)");
+    // candump prints nothing until a frame arrives: prove it is listening
+    // by sending a marker frame and seeing it in the file.
+    let end = Instant::now() + WAIT;
+    loop {
+        assert!(Command::new("cansend").args([IFACE, "7FF#01"]).status().unwrap().success());
+        if std::fs::read_to_string(file).unwrap().contains("7FF#01") {
+            break;
+        }
+        assert!(Instant::now() < end, "candump never listened");
+        std::thread::yield_now();
+    }
+    f();
+    let _ = Command::new("kill").args(["-INT", &dump.id().to_string()]).status();
+    dump.wait().unwrap();
+}
+
+#[test]
+fn candump_capture_decodes_with_the_dbc() {
+    use abs_hil::can::{codec, scaling, CanFrame, E2eReceiver};
+    require_vcan();
+    let file = std::env::temp_dir().join(format!("abs-hil-candump-{}.log", std::process::id()));
+    with_candump(&file, || {
+        let out = Command::new(BIN)
+            .args(["bench", "--iface", IFACE, "--scenario", "wet-jennite", "--json"])
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    });
+
+    // Parse the capture with socketcan's candump reader (no I/O of ours).
+    let mut reader = socketcan::dump::Reader::from_file(&file).unwrap();
+    let mut per_id: std::collections::BTreeMap<u32, Vec<CanFrame>> = Default::default();
+    while let Some(rec) = reader.next_record().expect("candump -L lines parse") {
+        let socketcan::CanAnyFrame::Normal(f) = rec.frame else { continue };
+        use embedded_can::Frame;
+        let frame = CanFrame::from_parts(f.id(), f.data()).unwrap();
+        per_id.entry(frame.raw_id()).or_default().push(frame);
+    }
+    let _ = std::fs::remove_file(&file);
+    for m in scaling::MESSAGES {
+        let frames = per_id.get(&m.id).unwrap_or_else(|| panic!("no {} (0x{:03X}) in the capture", m.name, m.id));
+        for f in frames {
+            codec::decode(f).unwrap_or_else(|e| panic!("{}: {e}", m.name));
+        }
+        if let Some(data_id) = codec::e2e_data_id(m.id) {
+            // Every CRC valid, no counter ever repeated, and counters advance
+            // by one (a gap is a frame candump itself missed under load).
+            let mut rx = E2eReceiver::new(data_id, 1);
+            let mut in_step = 0;
+            for f in frames {
+                use embedded_can::Frame;
+                in_step += usize::from(rx.check(f.data()) == abs_hil::can::E2eCheck::Ok);
+            }
+            assert_eq!((rx.stats.crc_errors, rx.stats.repeated), (0, 0), "{}: {:?}", m.name, rx.stats);
+            assert!(
+                in_step * 100 >= frames.len() * 95,
+                "{}: counters advance by one in {in_step} of {}",
+                m.name,
+                frames.len()
+            );
+        }
+    }
+}
+
+#[test]
+fn a_cansend_frame_with_a_bad_crc_is_rejected_and_counted() {
+    require_vcan();
+    let mut ctrl = Node::start(&["controller", "--iface", IFACE, "--json"]);
+    ctrl.wait_for("controller started", |l| l.contains("controller started"));
+    // WheelSpeeds (0x100) with CRC byte 0x00: wrong for any payload here
+    // (the right CRC of 00 01 00.. under data ID 0x1100 is not 0x00).
+    let bad = "100#0001000000000000";
+    let payload = [0x00u8, 0x01, 0, 0, 0, 0, 0, 0];
+    assert_ne!(abs_hil::can::e2e::crc(0x1100, &payload), 0x00, "the test frame must really be bad");
+    for _ in 0..5 {
+        assert!(Command::new("cansend").args([IFACE, bad]).status().unwrap().success());
+    }
+    // A valid frame after them proves the node was reading all along.
+    let mut good = payload;
+    good[0] = abs_hil::can::e2e::crc(0x1100, &payload);
+    let good_hex: String = good.iter().map(|b| format!("{b:02X}")).collect();
+    assert!(Command::new("cansend").args([IFACE, &format!("100#{good_hex}")]).status().unwrap().success());
+    // The node has read them once its status line counts them.
+    ctrl.wait_for("rejected 5", |l| l.contains("rejected 5"));
+    ctrl.signal("-INT");
+    let (out, err) = ctrl.finish();
+    assert!(out.status.success(), "{err}");
+    let s = json(&out);
+    assert_eq!(s["rejected_e2e"], 5, "{s}");
+    assert!(s["frames_received"].as_u64().unwrap() >= 6);
+}
+
+fn plant_args(scenario: &Path) -> Vec<String> {
+    ["plant", "--iface", IFACE, "--scenario", scenario.to_str().unwrap(), "--json"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect()
+}
+
+/// A long, gentle stop: the faults strike mid-stop whatever the guest's speed.
+fn long_stop() -> PathBuf {
+    let p = std::env::temp_dir().join(format!("abs-hil-long-{}.toml", std::process::id()));
+    std::fs::write(
+        &p,
+        "name = \"long-snow\"\ninitial_speed_kph = 60.0\nmax_time_s = 40.0\n[pedal]\npoints = [[0.0, 0.0], [0.2, 0.0], [0.25, 1.0]]\n[[road]]\nfrom_m = 0.0\nsurface = \"snow\"\n",
+    )
+    .unwrap();
+    p
+}
+
+#[test]
+fn killing_the_plant_puts_the_controller_in_degraded_mode() {
+    require_vcan();
+    let sc = long_stop();
+    let mut ctrl = Node::start(&["controller", "--iface", IFACE, "--json"]);
+    ctrl.wait_for("controller started", |l| l.contains("controller started"));
+    let args = plant_args(&sc);
+    let mut plant = Node::start(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    ctrl.wait_for("Running", |l| l.contains("Running"));
+    // Mid-stop: ABS is working on the wheels.
+    ctrl.wait_for("ABS active", |l| l.contains("abs [true"));
+    plant.signal("-KILL");
+    let _ = plant.finish();
+    let warn = ctrl.wait_for("sensor timeout", |l| l.contains("sensor timeout"));
+    assert!(warn.contains("degraded"), "{warn}");
+    ctrl.signal("-TERM");
+    let (out, err) = ctrl.finish();
+    assert!(out.status.success() && !err.contains("panicked"), "{err}");
+    let s = json(&out);
+    assert!(s["sensor_timeouts"][0].as_u64().unwrap() >= 1, "{s}");
+    assert!(s["degraded_ticks"].as_u64().unwrap() > 0, "{s}");
+    let _ = std::fs::remove_file(sc);
+}
+
+#[test]
+fn killing_the_controller_puts_the_plant_in_its_safe_state() {
+    require_vcan();
+    let sc = long_stop();
+    let mut ctrl = Node::start(&["controller", "--iface", IFACE]);
+    ctrl.wait_for("controller started", |l| l.contains("controller started"));
+    let args = plant_args(&sc);
+    let mut plant = Node::start(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    plant.wait_for("plant running", |l| l.contains("plant running"));
+    ctrl.wait_for("ABS active", |l| l.contains("abs [true"));
+    ctrl.signal("-KILL");
+    let _ = ctrl.finish();
+    plant.wait_for("duty timeout", |l| l.contains("duty timeout"));
+    let (out, err) = plant.finish();
+    assert!(out.status.success() && !err.contains("panicked"), "{err}");
+    let r = json(&out);
+    assert!(r["duty_timeouts"].as_u64().unwrap() >= 1, "{r}");
+    // The pedal-backup safe state still brings the vehicle to rest.
+    assert_eq!(r["stopped"], true, "{r}");
+    let _ = std::fs::remove_file(sc);
+}
