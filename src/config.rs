@@ -316,6 +316,12 @@ pub struct EstimatorParams {
     pub gate_mps: f64,
     /// Relative part of the gate.
     pub gate_fraction: f64,
+    /// Probe for the vehicle speed: when braking has gone this long without
+    /// a usable wheel (all slipping), release one rear wheel briefly and use
+    /// its free-rolling speed (0 disables probing).
+    pub probe_interval_s: f64,
+    /// Longest release of a probe.
+    pub probe_max_s: f64,
 }
 
 impl Default for EstimatorParams {
@@ -327,6 +333,8 @@ impl Default for EstimatorParams {
             r_wheel_below: 1000.0,
             gate_mps: 0.3,
             gate_fraction: 0.02,
+            probe_interval_s: 1.5,
+            probe_max_s: 0.3,
         }
     }
 }

@@ -528,3 +528,110 @@ pub async fn monitor_plant(mut rings: Rings<PlantSnapshot>, done: Arc<AtomicBool
         }
     }
 }
+
+/// Result of [`run_inprocess_rt`].
+#[derive(Debug, Clone, Serialize)]
+pub struct RtBenchResult {
+    /// Tick rate.
+    pub rate_hz: u32,
+    /// Ticks run.
+    pub cycles: u64,
+    /// Deadlines missed.
+    pub missed_deadlines: u64,
+    /// Wake-up lateness.
+    pub lateness: Percentiles,
+    /// Work per tick (both nodes, frames over the virtual bus).
+    pub tick_work: Percentiles,
+    /// Stops completed.
+    pub stops: u64,
+    /// Setup warnings.
+    pub warnings: Vec<String>,
+}
+
+/// The real-time loop with real work and no CAN: both nodes on a
+/// [`crate::bus::VirtualBus`] inside one real-time thread, one tick per
+/// period, the scenario restarted at each standstill. For timing figures on
+/// a host without CAN (the QEMU guest's are not valid), next to cyclictest.
+pub fn run_inprocess_rt(
+    cfg: &Config,
+    scenario: &Scenario,
+    opts: RtOptions,
+    seconds: f64,
+) -> std::io::Result<RtBenchResult> {
+    let cfg = cfg.clone();
+    let scenario = scenario.clone();
+    let ticks = (seconds * f64::from(opts.rate_hz)).ceil() as u64;
+    let (mut late_tx, mut late_rx) = RingBuffer::<u32>::new(4096);
+    let (mut work_tx, mut work_rx) = RingBuffer::<u32>::new(4096);
+    let done = Arc::new(AtomicBool::new(false));
+    let done_t = done.clone();
+    let handle = std::thread::Builder::new().name("abs-rt-bench".into()).spawn(move || {
+        use crate::bus::VirtualBus;
+        let warnings = rt::setup_thread(&opts);
+        let bus = VirtualBus::new(0);
+        let (mut pp, mut cp) = (bus.port(), bus.port());
+        let mut plant = PlantNode::new(&cfg, &scenario, 1);
+        let mut ctrl = ControllerNode::new(&cfg);
+        let mut out = Outbox::default();
+        let mut stops = 0u64;
+        let mut t0 = 0u64;
+        let never = AtomicBool::new(false);
+        let r = rt::run_loop(&opts, &never, &mut late_tx, |k| {
+            let start = rt::monotonic_ns();
+            let now = k - t0;
+            while let Ok(Some(rx)) = pp.try_recv() {
+                plant.on_frame(&rx.frame, now);
+            }
+            plant.tick(now, PERIOD_S, &mut out);
+            for f in out.iter() {
+                let _ = pp.send(f);
+            }
+            while let Ok(Some(rx)) = cp.try_recv() {
+                ctrl.on_frame(&rx.frame, now, rx.timestamp);
+            }
+            ctrl.tick(now, PERIOD_S, &mut out);
+            for f in out.iter() {
+                let _ = cp.send(f);
+            }
+            bus.advance_ms();
+            if plant.truth().stopped {
+                // A new stop: rebuilding the nodes allocates, so it is done
+                // outside the measured work and counted separately.
+                stops += 1;
+                plant = PlantNode::new(&cfg, &scenario, 1 + stops);
+                ctrl = ControllerNode::new(&cfg);
+                while let Ok(Some(_)) = cp.try_recv() {}
+                while let Ok(Some(_)) = pp.try_recv() {}
+                t0 = k + 1;
+            } else {
+                let _ = work_tx.push((rt::monotonic_ns() - start).min(u64::from(u32::MAX)) as u32);
+            }
+            if k + 1 >= ticks {
+                Flow::Stop
+            } else {
+                Flow::Continue
+            }
+        });
+        done_t.store(true, Ordering::Release);
+        (r, stops, warnings)
+    })?;
+    let (mut late, mut work) = (NsHistogram::default(), NsHistogram::default());
+    while !done.load(Ordering::Acquire) {
+        // Not the real-time thread: a plain sleep paces the reader.
+        std::thread::sleep(Duration::from_millis(100));
+        late.drain(&mut late_rx);
+        work.drain(&mut work_rx);
+    }
+    let (r, stops, warnings) = handle.join().map_err(|_| std::io::Error::other("real-time thread panicked"))?;
+    late.drain(&mut late_rx);
+    work.drain(&mut work_rx);
+    Ok(RtBenchResult {
+        rate_hz: opts.rate_hz,
+        cycles: r.cycles,
+        missed_deadlines: r.missed_deadlines,
+        lateness: late.percentiles(),
+        tick_work: work.percentiles(),
+        stops,
+        warnings,
+    })
+}

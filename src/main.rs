@@ -174,6 +174,22 @@ enum Command {
         #[arg(long, default_value_t = 1)]
         seed: u64,
     },
+    /// Time the real-time loop with real work and no CAN: both nodes on the
+    /// in-process bus inside one real-time thread (scripts/rt-bench.sh runs
+    /// it next to cyclictest).
+    RtBench {
+        /// How long to run.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Built-in scenario name or TOML file (restarted at each standstill).
+        #[arg(long, default_value = "wet-jennite")]
+        scenario: String,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        rt: RtArgs,
+    },
     /// Print the default configuration as TOML.
     Config,
     /// List the built-in scenarios.
@@ -448,6 +464,31 @@ fn run() -> Result<(), Fail> {
                 }
             }
             print!("{}", abs_hil::report::results_table(&reports));
+            Ok(())
+        }
+        Command::RtBench { seconds, scenario, json, rt } => {
+            let sc = Scenario::load(&scenario).map_err(|e| Fail(2, e.to_string()))?;
+            let r = hil::run_inprocess_rt(&Config::default(), &sc, rt.options(), seconds)
+                .map_err(|e| Fail(1, format!("cannot start the real-time thread: {e}")))?;
+            if json {
+                println!("{}", serde_json::to_string(&r).map_err(|e| Fail(1, e.to_string()))?);
+            } else {
+                let p = |x: &hil::Percentiles| {
+                    format!(
+                        "p50 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us",
+                        x.p50_us, x.p99_us, x.p999_us, x.max_us
+                    )
+                };
+                println!(
+                    "rt-bench: {} Hz, {} cycles, {} missed deadlines, {} stops",
+                    r.rate_hz, r.cycles, r.missed_deadlines, r.stops
+                );
+                println!("  wake-up lateness  {}", p(&r.lateness));
+                println!("  tick work         {}", p(&r.tick_work));
+                for w in &r.warnings {
+                    println!("  warning: {w}");
+                }
+            }
             Ok(())
         }
         Command::Config => {

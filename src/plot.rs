@@ -140,7 +140,14 @@ pub fn write_figures(
         "speed (km/h)",
         vec![
             series("true", RGBColor(31, 119, 180), false, samples, |s| s.truth.speed_mps * 3.6),
-            series("estimated", RGBColor(214, 39, 40), true, samples, |s| s.est_speed_mps * 3.6),
+            // From the first ControllerStatus frame on (none before it).
+            series(
+                "estimated",
+                RGBColor(214, 39, 40),
+                true,
+                &samples[samples.iter().position(|s| s.est_speed_mps > 0.0).unwrap_or(samples.len())..],
+                |s| s.est_speed_mps * 3.6,
+            ),
         ],
     ));
     figures.push((

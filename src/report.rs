@@ -183,11 +183,8 @@ impl Report {
         let w4o = |v: &Wheels<Option<f64>>| {
             v.iter().map(|x| x.map_or("    n/a".into(), |x| format!("{x:>7.3}"))).collect::<String>()
         };
-        let _ = writeln!(
-            o,
-            "abs-hil sim: scenario {} | controller {} | seed {}",
-            self.scenario, self.controller, self.seed
-        );
+        let _ =
+            writeln!(o, "abs-hil: scenario {} | controller {} | seed {}", self.scenario, self.controller, self.seed);
         let _ = writeln!(o, "  initial speed          {:8.1} km/h", self.initial_speed_mps * 3.6);
         let _ = writeln!(
             o,

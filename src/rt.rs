@@ -89,6 +89,12 @@ fn sleep_until_ns(deadline_ns: u64) {
 /// returns a warning for each that failed (the loop then runs without it).
 pub fn setup_thread(opts: &RtOptions) -> Vec<String> {
     let mut warnings = Vec::new();
+    // Timer slack of 1 ns (the default is 50 us for SCHED_OTHER threads),
+    // as cyclictest does: wake-ups are not batched late.
+    // SAFETY: PR_SET_TIMERSLACK takes one integer argument; it only affects this thread.
+    if unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong) } != 0 {
+        warnings.push(format!("timer slack: prctl failed ({})", std::io::Error::last_os_error()));
+    }
     if let Some(cpu) = opts.cpu.filter(|c| *c >= libc::CPU_SETSIZE as usize) {
         warnings
             .push(format!("--cpu {cpu}: beyond the {} CPUs a cpu_set_t holds; running on any CPU", libc::CPU_SETSIZE));

@@ -155,8 +155,9 @@ fn plant_and_controller_processes_complete_a_stop() {
     assert!(s["lateness"]["p99_us"].as_f64().is_some() && s["sensor_to_duty_latency"]["p50_us"].as_f64().is_some());
 }
 
-/// Runs `candump -L vcan0` into `file` around `f` (with a 16 MiB socket
-/// buffer: the emulated guest is slow to schedule candump).
+/// Runs `candump -L -d vcan0` into `file` around `f`: log lines, and
+/// candump's own report of the frames it dropped (a 16 MiB socket buffer
+/// helps, but an emulated guest still schedules candump late).
 fn with_candump(file: &Path, f: impl FnOnce()) {
     let log = std::fs::File::create(file).unwrap();
     let mut dump = Command::new("candump")
@@ -185,7 +186,10 @@ fn with_candump(file: &Path, f: impl FnOnce()) {
 fn candump_capture_decodes_with_the_dbc() {
     use abs_hil::can::{codec, scaling, CanFrame, E2eReceiver};
     require_vcan();
-    let file = std::env::temp_dir().join(format!("abs-hil-candump-{}.log", std::process::id()));
+    // A local tmpfs if there is one: in the QEMU guest the host's /tmp is a
+    // 9p share, too slow for candump to keep up with the bus.
+    let dir = if Path::new("/dev/shm").is_dir() { PathBuf::from("/dev/shm") } else { std::env::temp_dir() };
+    let file = dir.join(format!("abs-hil-candump-{}.log", std::process::id()));
     with_candump(&file, || {
         let out = Command::new(BIN)
             .args(["bench", "--iface", IFACE, "--scenario", "wet-jennite", "--json"])
@@ -194,8 +198,18 @@ fn candump_capture_decodes_with_the_dbc() {
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     });
 
+    // candump's drop reports ("DROPCOUNT: dropped N CAN frame(s) on 'vcan0'
+    // socket (total drops M)") interleave with the log lines.
+    let text = std::fs::read_to_string(&file).unwrap();
+    let candump_drops: u64 = text
+        .lines()
+        .filter_map(|l| l.split("total drops ").nth(1))
+        .filter_map(|t| t.trim_end_matches(')').trim().parse::<u64>().ok())
+        .max()
+        .unwrap_or(0);
+    let log: String = text.lines().filter(|l| l.starts_with('(')).map(|l| format!("{l}\n")).collect();
     // Parse the capture with socketcan's candump reader (no I/O of ours).
-    let mut reader = socketcan::dump::Reader::from_file(&file).unwrap();
+    let mut reader = socketcan::dump::Reader::from_reader(log.as_bytes());
     let mut per_id: std::collections::BTreeMap<u32, Vec<CanFrame>> = Default::default();
     while let Some(rec) = reader.next_record().expect("candump -L lines parse") {
         let socketcan::CanAnyFrame::Normal(f) = rec.frame else { continue };
@@ -210,21 +224,22 @@ fn candump_capture_decodes_with_the_dbc() {
             codec::decode(f).unwrap_or_else(|e| panic!("{}: {e}", m.name));
         }
         if let Some(data_id) = codec::e2e_data_id(m.id) {
-            // Every CRC valid, no counter ever repeated, and counters advance
-            // by one (a gap is a frame candump itself missed under load).
-            let mut rx = E2eReceiver::new(data_id, 1);
-            let mut in_step = 0;
+            // Every CRC valid, no counter ever repeated, and every gap in the
+            // counters explained by frames candump says it dropped.
+            let mut rx = E2eReceiver::new(data_id, 14);
             for f in frames {
                 use embedded_can::Frame;
-                in_step += usize::from(rx.check(f.data()) == abs_hil::can::E2eCheck::Ok);
+                rx.check(f.data());
             }
-            assert_eq!((rx.stats.crc_errors, rx.stats.repeated), (0, 0), "{}: {:?}", m.name, rx.stats);
+            let st = rx.stats;
+            assert_eq!((st.crc_errors, st.repeated, st.sequence_errors), (0, 0, 0), "{}: {st:?}", m.name);
             assert!(
-                in_step * 100 >= frames.len() * 95,
-                "{}: counters advance by one in {in_step} of {}",
+                st.lost <= candump_drops,
+                "{}: {} frames missing, candump dropped {candump_drops}",
                 m.name,
-                frames.len()
+                st.lost
             );
+            assert!(st.accepted > 1000, "{}: only {} frames", m.name, st.accepted);
         }
     }
 }

@@ -82,7 +82,15 @@ pub const MU_TAU_S: f64 = 0.1;
 pub const MU_TAU_FALL_S: f64 = 0.025;
 
 impl FrictionObserver {
-    /// One step; returns the friction estimate.
+    /// Filtered wheel angular acceleration.
+    pub fn omega_dot_radps2(&self) -> f64 {
+        self.omega_dot_f
+    }
+
+    /// One step; returns the friction estimate. With `hold` the wheel
+    /// speed is still filtered but the estimate is kept (a wheel released
+    /// for a speed probe says nothing about the road).
+    #[allow(clippy::too_many_arguments)] // one scalar per term of the torque balance
     pub fn step(
         &mut self,
         omega_radps: f64,
@@ -90,6 +98,7 @@ impl FrictionObserver {
         inertia_kgm2: f64,
         normal_load_n: f64,
         radius_m: f64,
+        hold: bool,
         dt_s: f64,
     ) -> f64 {
         let k = dt_s / (OBSERVER_TAU_S + dt_s);
@@ -98,6 +107,9 @@ impl FrictionObserver {
         self.omega_f = Some(now);
         let raw_dot = (now - prev) / dt_s;
         self.omega_dot_f += k * (raw_dot - self.omega_dot_f);
+        if hold {
+            return self.mu;
+        }
         let mu = (brake_torque_nm + inertia_kgm2 * self.omega_dot_f) / (normal_load_n.max(1.0) * radius_m);
         let mu = mu.clamp(0.0, 2.0);
         let tau = if mu < self.mu { MU_TAU_FALL_S } else { MU_TAU_S };
@@ -258,11 +270,11 @@ mod tests {
         let mut w = 60.0;
         for _ in 0..200 {
             w -= 10.0 * 1e-3;
-            o.step(w, 1000.0, inertia, fz, r, 1e-3);
+            o.step(w, 1000.0, inertia, fz, r, false, 1e-3);
         }
         for _ in 0..1000 {
             w -= 10.0 * 1e-3;
-            o.step(w, 1000.0, inertia, fz, r, 1e-3);
+            o.step(w, 1000.0, inertia, fz, r, false, 1e-3);
         }
         let expect = (1000.0 - inertia * 10.0) / (fz * r);
         assert!((o.mu - expect).abs() < 1e-3, "{} vs {expect}", o.mu);

@@ -7,7 +7,9 @@
 //! below it than above, and never to learn the accelerometer bias (a
 //! consistent slip would otherwise be mistaken for bias). Outside the gate
 //! the filter coasts on the accelerometer. The bias is learnt while not
-//! braking, when free-rolling wheels give the speed.
+//! braking, when free-rolling wheels give the speed, and from probes: a
+//! wheel the controller has released until it rolls free (see
+//! [`super::Controller`]) is a trusted measurement, used without the gate.
 
 use crate::config::EstimatorParams;
 use nalgebra::{Matrix2, Vector2};
@@ -52,6 +54,7 @@ impl SpeedEstimator {
         accel_mps2: f64,
         fastest_wheel_mps: Option<f64>,
         braking: bool,
+        probe_mps: Option<f64>,
         dt_s: f64,
     ) -> f64 {
         if !self.started {
@@ -66,25 +69,34 @@ impl SpeedEstimator {
         self.x = Vector2::new(self.x[0] + (accel_mps2 - self.x[1]) * dt_s, self.x[1]);
         self.p = f * self.p * f.transpose() + Matrix2::from_diagonal(&Vector2::new(p.q_speed * dt_s, p.q_bias * dt_s));
         self.wheel_used = false;
-        if let Some(z) = fastest_wheel_mps {
+        if let Some(z) = probe_mps {
+            self.update(z, p.r_wheel_above, true);
+            self.wheel_used = true;
+        } else if let Some(z) = fastest_wheel_mps {
             let pred = self.x[0];
             let gate = p.gate_mps + p.gate_fraction * pred.abs();
             if !braking || z >= pred - gate {
                 let r = if !braking || z >= pred { p.r_wheel_above } else { p.r_wheel_below };
-                let s = self.p[(0, 0)] + r;
-                let k_bias = if braking { 0.0 } else { self.p[(1, 0)] / s };
-                let k = Vector2::new(self.p[(0, 0)] / s, k_bias);
-                self.x += k * (z - pred);
-                // Joseph form: stays symmetric and positive definite even
-                // with the bias gain forced to zero (a suboptimal gain).
-                let h = nalgebra::RowVector2::new(1.0, 0.0);
-                let a = Matrix2::identity() - k * h;
-                self.p = a * self.p * a.transpose() + k * k.transpose() * r;
+                self.update(z, r, !braking);
                 self.wheel_used = true;
             }
         }
         self.x[0] = self.x[0].max(0.0);
         self.x[0]
+    }
+
+    /// Kalman update with speed measurement `z` of variance `r`; the bias is
+    /// corrected only when `learn_bias`.
+    fn update(&mut self, z: f64, r: f64, learn_bias: bool) {
+        let s = self.p[(0, 0)] + r;
+        let k_bias = if learn_bias { self.p[(1, 0)] / s } else { 0.0 };
+        let k = Vector2::new(self.p[(0, 0)] / s, k_bias);
+        self.x += k * (z - self.x[0]);
+        // Joseph form: stays symmetric and positive definite even with the
+        // bias gain forced to zero (a suboptimal gain).
+        let h = nalgebra::RowVector2::new(1.0, 0.0);
+        let a = Matrix2::identity() - k * h;
+        self.p = a * self.p * a.transpose() + k * k.transpose() * r;
     }
 }
 
@@ -98,14 +110,14 @@ mod tests {
         let mut e = SpeedEstimator::default();
         let dt = 1e-3;
         let mut v: f64 = 25.0;
-        e.step(&p, 0.0, Some(v), false, dt);
+        e.step(&p, 0.0, Some(v), false, None, dt);
         for k in 0..3000 {
             let braking = k >= 200;
             let a = if braking { -5.0 } else { 0.0 };
             v += a * dt;
             // After braking starts every wheel runs at 20 % slip.
             let wheel = if braking { 0.8 * v } else { v };
-            e.step(&p, a + 0.03, Some(wheel), braking, dt);
+            e.step(&p, a + 0.03, Some(wheel), braking, None, dt);
         }
         assert!((e.speed_mps() - v).abs() < 0.2, "est {} true {v}", e.speed_mps());
     }
@@ -117,15 +129,37 @@ mod tests {
         let mut e = SpeedEstimator::default();
         let dt = 1e-3;
         let mut v: f64 = 27.0;
-        e.step(&p, 0.0, Some(v), false, dt);
+        e.step(&p, 0.0, Some(v), false, None, dt);
         for k in 0..3000 {
             let braking = k >= 200;
             let a = if braking { -7.0 } else { 0.0 };
             v += a * dt;
-            e.step(&p, a, Some(if braking { 0.96 * v } else { v }), braking, dt);
+            e.step(&p, a, Some(if braking { 0.96 * v } else { v }), braking, None, dt);
         }
         let wheel = 0.96 * v;
         assert!((e.speed_mps() - v).abs() < 0.4 * (v - wheel), "est {} true {v} wheel {wheel}", e.speed_mps());
+    }
+
+    #[test]
+    fn probes_correct_the_drift_of_a_long_abs_stop() {
+        // 30 s at 0.5 m/s^2 with every wheel at 20 % slip and a 0.03 m/s^2
+        // accelerometer bias; a true-speed probe every 1.5 s.
+        let p = EstimatorParams::default();
+        let run = |probe: bool| {
+            let mut e = SpeedEstimator::default();
+            let dt = 1e-3;
+            let mut v: f64 = 27.0;
+            e.step(&p, 0.0, Some(v), false, None, dt);
+            for k in 0..30_000 {
+                v -= 0.5 * dt;
+                let z = (probe && k % 1500 == 1499).then_some(v);
+                e.step(&p, -0.5 + 0.03, Some(0.8 * v), true, z, dt);
+            }
+            (e.speed_mps() - v).abs()
+        };
+        let (without, with) = (run(false), run(true));
+        assert!(without > 0.5, "the drift this guards against: {without}");
+        assert!(with < 0.1, "probed error {with}");
     }
 
     #[test]
@@ -134,7 +168,7 @@ mod tests {
         let mut e = SpeedEstimator::default();
         for k in 0..2000 {
             let v = 20.0 - 0.002 * k as f64;
-            e.step(&p, -2.0 + 0.2, Some(v), false, 1e-3);
+            e.step(&p, -2.0 + 0.2, Some(v), false, None, 1e-3);
         }
         assert!((e.speed_mps() - 16.0).abs() < 0.1, "{}", e.speed_mps());
         assert!((e.bias_mps2() - 0.2).abs() < 0.1, "bias {}", e.bias_mps2());

@@ -51,7 +51,23 @@ pub struct ControllerOutputs {
     pub current_ref_a: Wheels<f64>,
     /// Friction estimate per wheel.
     pub mu_est: Wheels<f64>,
+    /// Wheel released for a speed probe, if any.
+    pub probe: Option<Wheel>,
 }
+
+/// A speed probe in progress: one rear wheel released until it rolls free.
+#[derive(Debug, Clone, Copy)]
+struct Probe {
+    wheel: Wheel,
+    elapsed_s: f64,
+    settled_ticks: u32,
+}
+
+/// A released wheel is taken as rolling free once it has been released this
+/// long (coil current decay, filter lag) and stops spinning up.
+const PROBE_MIN_S: f64 = 0.04;
+/// Ticks of free-rolling speed fed to the estimator per probe.
+const PROBE_SAMPLES: u32 = 10;
 
 /// The brake controller.
 #[derive(Debug, Clone)]
@@ -65,6 +81,9 @@ pub struct Controller {
     accel_filtered_mps2: f64,
     last_pedal: f64,
     pedal_stale_s: f64,
+    probe: Option<Probe>,
+    unobserved_s: f64,
+    probe_left_next: bool,
 }
 
 /// Time constant of the accelerometer filter used for load transfer.
@@ -85,6 +104,9 @@ impl Controller {
             accel_filtered_mps2: 0.0,
             last_pedal: 0.0,
             pedal_stale_s: 0.0,
+            probe: None,
+            unobserved_s: 0.0,
+            probe_left_next: false,
         }
     }
 
@@ -133,11 +155,16 @@ impl Controller {
             .fold(None, |m: Option<f64>, s| Some(m.map_or(s, |m| m.max(s))));
         let accel = if inp.chassis_ok { inp.long_accel_mps2 } else { self.accel_filtered_mps2 };
         let braking = driver.iter().any(|t| *t > 0.0);
-        let speed = self.estimator.step(&p.estimator, accel, fastest, braking, dt_s);
+        let probe_mps = self.advance_probe(inp, braking, dt_s);
+        let (v, p) = (&self.vehicle, &self.params);
+        let speed = self.estimator.step(&p.estimator, accel, fastest, braking, probe_mps, dt_s);
+        self.unobserved_s = if braking && !self.estimator.wheel_used { self.unobserved_s + dt_s } else { 0.0 };
         self.accel_filtered_mps2 += dt_s / (ACCEL_TAU_S + dt_s) * (accel - self.accel_filtered_mps2);
         let loads = v.normal_loads_n(self.accel_filtered_mps2 - self.estimator.bias_mps2());
 
-        let mut out = ControllerOutputs { driver_torque_nm: driver, est_speed_mps: speed, ..Default::default() };
+        let probed = self.probe.map(|pr| pr.wheel);
+        let mut out =
+            ControllerOutputs { driver_torque_nm: driver, est_speed_mps: speed, probe: probed, ..Default::default() };
         let denom = speed.max(SLIP_SPEED_FLOOR_MPS);
         for w in Wheel::ALL {
             out.slip[w] = ((speed - r * inp.wheel_speed_radps[w]) / denom).clamp(-1.0, 1.0);
@@ -150,7 +177,8 @@ impl Controller {
         let mut mu = Wheels::splat(0.0);
         for (i, w) in Wheel::ALL.into_iter().enumerate() {
             let tb = p.actuator.torque_map.torque_nm(inp.wheel_speed_radps[w], inp.current_a[w]);
-            let observed = self.observers[i].step(inp.wheel_speed_radps[w], tb, inertia[w], loads[w], r, dt_s);
+            let hold = probed == Some(w);
+            let observed = self.observers[i].step(inp.wheel_speed_radps[w], tb, inertia[w], loads[w], r, hold, dt_s);
             out.mu_est[w] = observed;
             mu[w] = if abs_p.estimate_alpha && inp.speed_ok[w] && inp.current_ok[w] {
                 observed
@@ -187,7 +215,12 @@ impl Controller {
                         },
                     );
                     let available = p.actuator.torque_map.max_torque_nm(inp.wheel_speed_radps[w]);
-                    self.modes[i].step(abs_p, driver[w], available, smc, out.slip[w], speed, dt_s)
+                    if probed == Some(w) {
+                        // Released for the probe; its ABS mode is frozen.
+                        0.0
+                    } else {
+                        self.modes[i].step(abs_p, driver[w], available, smc, out.slip[w], speed, dt_s)
+                    }
                 }
             };
             out.abs_active[w] = self.modes[i].active && abs_p.kind == ControllerKind::Smc;
@@ -197,5 +230,45 @@ impl Controller {
             out.current_ref_a[w] = self.drives[i].current_ref_a;
         }
         out
+    }
+
+    /// Runs the speed probe: starts one when braking has gone
+    /// `probe_interval_s` without a usable wheel while ABS is working, and
+    /// returns the released wheel's speed once it rolls free.
+    fn advance_probe(&mut self, inp: &ControllerInputs, braking: bool, dt_s: f64) -> Option<f64> {
+        let p = &self.params;
+        let r = self.vehicle.wheel_radius_m;
+        let abs_on = self.modes.iter().any(|m| m.active);
+        let enabled = p.estimator.probe_interval_s > 0.0 && p.abs.kind == ControllerKind::Smc;
+        if !(enabled && braking && abs_on && self.estimator.speed_mps() > p.abs.min_speed_mps) {
+            self.probe = None;
+            return None;
+        }
+        if let Some(mut pr) = self.probe {
+            pr.elapsed_s += dt_s;
+            let w = pr.wheel;
+            if !inp.speed_ok[w] || pr.elapsed_s > p.estimator.probe_max_s {
+                // Did not roll free in time (a slow spin-up on ice): no sample.
+                self.probe = None;
+                return None;
+            }
+            // Rolling free: the wheel decelerates with the vehicle instead of
+            // spinning up.
+            let wheel_accel = self.observers[w as usize].omega_dot_radps2() * r;
+            if pr.elapsed_s >= PROBE_MIN_S && wheel_accel <= self.accel_filtered_mps2 + 0.5 {
+                pr.settled_ticks += 1;
+            }
+            self.probe = (pr.settled_ticks < PROBE_SAMPLES).then_some(pr);
+            return (pr.settled_ticks > 0).then(|| inp.wheel_speed_radps[w] * r);
+        }
+        if self.unobserved_s >= p.estimator.probe_interval_s {
+            let wheel = if self.probe_left_next { Wheel::RL } else { Wheel::RR };
+            self.probe_left_next = !self.probe_left_next;
+            if inp.speed_ok[wheel] {
+                self.probe = Some(Probe { wheel, elapsed_s: 0.0, settled_ticks: 0 });
+                self.unobserved_s = 0.0;
+            }
+        }
+        None
     }
 }
