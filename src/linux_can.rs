@@ -93,6 +93,9 @@ pub struct SocketCanBus {
     iface: String,
     filters: Vec<CanFilter>,
     sock: Option<CanSocket>,
+    /// The open socket has carried a frame (so losing it is a link-down
+    /// event, not another failed reopen while the link stays down).
+    worked: bool,
     backoff: Duration,
     retry_at: Option<Instant>,
     /// Counts.
@@ -136,6 +139,7 @@ impl SocketCanBus {
             iface: iface.into(),
             filters,
             sock: Some(sock),
+            worked: true,
             backoff: BACKOFF_MIN,
             retry_at: None,
             stats: SocketStats { up: true, ..SocketStats::default() },
@@ -148,9 +152,14 @@ impl SocketCanBus {
     }
 
     fn mark_down(&mut self) {
-        if self.sock.take().is_some() {
+        // Back off further while the link stays down.
+        if !self.worked {
+            self.backoff = (self.backoff * 2).min(BACKOFF_MAX);
+        }
+        if self.sock.take().is_some() && self.worked {
             self.stats.link_down_events += 1;
         }
+        self.worked = false;
         self.stats.up = false;
         self.retry_at = Some(Instant::now() + self.backoff);
     }
@@ -165,15 +174,25 @@ impl SocketCanBus {
         }
         match open_socket(&self.iface, &self.filters) {
             Ok(s) => {
+                // Counted as a reopen once it carries a frame (see `worked`).
                 self.sock = Some(s);
-                self.stats.reopens += 1;
                 self.stats.up = true;
-                self.backoff = BACKOFF_MIN;
                 self.retry_at = None;
             }
             Err(_) => {
                 self.backoff = (self.backoff * 2).min(BACKOFF_MAX);
                 self.retry_at = Some(Instant::now() + self.backoff);
+            }
+        }
+    }
+
+    /// The socket carried a frame: a reopen after a link-down has succeeded.
+    fn note_worked(&mut self) {
+        if !self.worked {
+            self.worked = true;
+            self.backoff = BACKOFF_MIN;
+            if self.stats.link_down_events > self.stats.reopens {
+                self.stats.reopens += 1;
             }
         }
     }
@@ -207,6 +226,7 @@ impl CanBus for SocketCanBus {
             match sock.write_frame(&out) {
                 Ok(()) => {
                     self.stats.tx += 1;
+                    self.note_worked();
                     return Ok(());
                 }
                 Err(e) if e.raw_os_error() == Some(libc::ENOBUFS) || e.kind() == io::ErrorKind::WouldBlock => {
@@ -238,6 +258,7 @@ impl CanBus for SocketCanBus {
             match sock.read_frame_with_timestamp() {
                 Ok((socketcan::CanFrame::Data(f), ts)) => {
                     self.stats.rx += 1;
+                    self.note_worked();
                     let Some(frame) = CanFrame::from_parts(f.id(), f.data()) else { continue };
                     let timestamp = ts.duration_since(UNIX_EPOCH).unwrap_or_default();
                     return Ok(Some(Received { frame, timestamp }));
@@ -283,6 +304,7 @@ mod tests {
             iface: "x".into(),
             filters: Vec::new(),
             sock: None,
+            worked: false,
             backoff: BACKOFF_MIN,
             retry_at: Some(Instant::now() + Duration::from_secs(3600)),
             stats: SocketStats::default(),

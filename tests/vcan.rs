@@ -297,7 +297,7 @@ fn killing_the_plant_puts_the_controller_in_degraded_mode() {
     let mut ctrl = Node::start(&["controller", "--iface", IFACE, "--json"]);
     ctrl.wait_for("controller started", |l| l.contains("controller started"));
     let args = plant_args(&sc);
-    let mut plant = Node::start(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let plant = Node::start(&args.iter().map(String::as_str).collect::<Vec<_>>());
     ctrl.wait_for("Running", |l| l.contains("Running"));
     // Mid-stop: ABS is working on the wheels.
     ctrl.wait_for("ABS active", |l| l.contains("abs [true"));
@@ -333,5 +333,32 @@ fn killing_the_controller_puts_the_plant_in_its_safe_state() {
     assert!(r["duty_timeouts"].as_u64().unwrap() >= 1, "{r}");
     // The pedal-backup safe state still brings the vehicle to rest.
     assert_eq!(r["stopped"], true, "{r}");
+    let _ = std::fs::remove_file(sc);
+}
+
+#[test]
+fn the_controller_survives_the_interface_going_down_and_up() {
+    require_vcan();
+    let sc = long_stop();
+    let mut ctrl = Node::start(&["controller", "--iface", IFACE, "--json"]);
+    ctrl.wait_for("controller started", |l| l.contains("controller started"));
+    let args = plant_args(&sc);
+    let plant = Node::start(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    ctrl.wait_for("Running", |l| l.contains("Running"));
+    let ip = |state: &str| assert!(Command::new("ip").args(["link", "set", IFACE, state]).status().unwrap().success());
+    ip("down");
+    ctrl.wait_for("link down", |l| l.contains("CAN link down"));
+    ip("up");
+    ctrl.wait_for("reopened", |l| l.contains("CAN link reopened"));
+    // Back to normal: sensor frames flow again and the faults clear.
+    ctrl.wait_for("sensors back", |l| l.contains("sensors back"));
+    let (pout, perr) = plant.finish();
+    assert!(!perr.contains("panicked"), "{perr}");
+    assert!(pout.status.success(), "{perr}");
+    ctrl.signal("-TERM");
+    let (out, err) = ctrl.finish();
+    assert!(out.status.success() && !err.contains("panicked"), "{err}");
+    let s = json(&out);
+    assert!(s["link_down_events"].as_u64().unwrap() >= 1 && s["reopens"].as_u64().unwrap() >= 1, "{s}");
     let _ = std::fs::remove_file(sc);
 }
