@@ -578,21 +578,7 @@ pub fn run_inprocess_rt(
         let never = AtomicBool::new(false);
         let r = rt::run_loop(&opts, &never, &mut late_tx, |k| {
             let start = rt::monotonic_ns();
-            let now = k - t0;
-            while let Ok(Some(rx)) = pp.try_recv() {
-                plant.on_frame(&rx.frame, now);
-            }
-            plant.tick(now, PERIOD_S, &mut out);
-            for f in out.iter() {
-                let _ = pp.send(f);
-            }
-            while let Ok(Some(rx)) = cp.try_recv() {
-                ctrl.on_frame(&rx.frame, now, rx.timestamp);
-            }
-            ctrl.tick(now, PERIOD_S, &mut out);
-            for f in out.iter() {
-                let _ = cp.send(f);
-            }
+            crate::sim::step_pair(&mut plant, &mut ctrl, &mut pp, &mut cp, k - t0, &mut out);
             bus.advance_ms();
             if plant.truth().stopped {
                 // A new stop: rebuilding the nodes allocates, so it is done

@@ -2,7 +2,7 @@
 //! [`VirtualBus`], exchanging the same encoded, E2E-protected frames a real
 //! bus carries, faster than real time.
 
-use crate::bus::{CanBus, VirtualBus};
+use crate::bus::{CanBus, VirtualBus, VirtualPort};
 use crate::config::{Config, ControllerKind};
 use crate::node::{ControllerNode, Outbox, PlantNode, RxStats};
 use crate::plant::Truth;
@@ -101,6 +101,34 @@ pub struct SimOptions {
     pub bus_latency_ms: u64,
 }
 
+/// One tick of both nodes on a virtual bus at tick `now`: the plant reads
+/// what arrived and publishes its sensors, then the controller reads them and
+/// publishes its commands (applied by the plant next tick).
+pub fn step_pair(
+    plant: &mut PlantNode,
+    ctrl: &mut ControllerNode,
+    plant_port: &mut VirtualPort,
+    ctrl_port: &mut VirtualPort,
+    now: u64,
+    out: &mut Outbox,
+) {
+    // The virtual bus cannot fail; `Ok(None)` ends each drain.
+    while let Ok(Some(rx)) = plant_port.try_recv() {
+        plant.on_frame(&rx.frame, now);
+    }
+    plant.tick(now, PERIOD_S, out);
+    for f in out.iter() {
+        let _ = plant_port.send(f);
+    }
+    while let Ok(Some(rx)) = ctrl_port.try_recv() {
+        ctrl.on_frame(&rx.frame, now, rx.timestamp);
+    }
+    ctrl.tick(now, PERIOD_S, out);
+    for f in out.iter() {
+        let _ = ctrl_port.send(f);
+    }
+}
+
 /// Runs a scenario to standstill (or its time limit) on the in-process bus.
 pub fn run(cfg: &Config, scenario: &Scenario, opts: SimOptions) -> SimRun {
     let bus = VirtualBus::new(opts.bus_latency_ms);
@@ -112,21 +140,7 @@ pub fn run(cfg: &Config, scenario: &Scenario, opts: SimOptions) -> SimRun {
     let mut trace = Trace::with_capacity(ticks as usize + 1);
     let mut out = Outbox::default();
     for now in 0..ticks {
-        // The virtual bus cannot fail; `Ok(None)` ends each drain.
-        while let Ok(Some(rx)) = plant_port.try_recv() {
-            plant.on_frame(&rx.frame, now);
-        }
-        plant.tick(now, PERIOD_S, &mut out);
-        for f in out.iter() {
-            let _ = plant_port.send(f);
-        }
-        while let Ok(Some(rx)) = ctrl_port.try_recv() {
-            ctrl.on_frame(&rx.frame, now, rx.timestamp);
-        }
-        ctrl.tick(now, PERIOD_S, &mut out);
-        for f in out.iter() {
-            let _ = ctrl_port.send(f);
-        }
+        step_pair(&mut plant, &mut ctrl, &mut plant_port, &mut ctrl_port, now, &mut out);
         trace.record(&plant);
         if plant.truth().stopped {
             break;

@@ -82,6 +82,17 @@ fn a_bad_scenario_file_exits_2_naming_file_and_line() {
 }
 
 #[test]
+fn the_shipped_example_scenario_runs_a_split_stop() {
+    let f = concat!(env!("CARGO_MANIFEST_DIR"), "/docs/examples/my-stop.toml");
+    let o = abs_hil(&["sim", "--scenario", f, "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["scenario"], "my-stop");
+    assert_eq!(v["stopped"], true);
+    assert!(v["lock_time_s"].as_array().unwrap().iter().all(|t| t.as_f64().unwrap() <= 0.1), "{v}");
+}
+
+#[test]
 fn unknown_scenario_name_exits_2_and_lists_the_built_ins() {
     let o = abs_hil(&["sim", "--scenario", "moon-dust"]);
     assert_eq!(o.status.code(), Some(2));

@@ -272,11 +272,16 @@ fn a_cansend_frame_with_a_bad_crc_is_rejected_and_counted() {
     assert!(s["frames_received"].as_u64().unwrap() >= 6);
 }
 
-fn plant_args(scenario: &Path) -> Vec<String> {
-    ["plant", "--iface", IFACE, "--scenario", scenario.to_str().unwrap(), "--json"]
-        .iter()
-        .map(|s| s.to_string())
-        .collect()
+/// Starts a controller (with `extra` arguments), then a plant on `scenario`
+/// once the controller listens; returns when the controller is Running.
+fn start_controller_then_plant(extra: &[&str], scenario: &Path) -> (Node, Node) {
+    let mut args = vec!["controller", "--iface", IFACE];
+    args.extend_from_slice(extra);
+    let mut ctrl = Node::start(&args);
+    ctrl.wait_for("controller started", |l| l.contains("controller started"));
+    let plant = Node::start(&["plant", "--iface", IFACE, "--scenario", scenario.to_str().unwrap(), "--json"]);
+    ctrl.wait_for("Running", |l| l.contains("Running"));
+    (ctrl, plant)
 }
 
 /// A long, gentle stop: the faults strike mid-stop whatever the guest's speed.
@@ -294,23 +299,26 @@ fn long_stop() -> PathBuf {
 fn killing_the_plant_puts_the_controller_in_degraded_mode() {
     require_vcan();
     let sc = long_stop();
-    let mut ctrl = Node::start(&["controller", "--iface", IFACE, "--json"]);
-    ctrl.wait_for("controller started", |l| l.contains("controller started"));
-    let args = plant_args(&sc);
-    let plant = Node::start(&args.iter().map(String::as_str).collect::<Vec<_>>());
-    ctrl.wait_for("Running", |l| l.contains("Running"));
+    let (mut ctrl, plant) = start_controller_then_plant(&["--json"], &sc);
     // Mid-stop: ABS is working on the wheels.
     ctrl.wait_for("ABS active", |l| l.contains("abs [true"));
     plant.signal("-KILL");
     let _ = plant.finish();
     let warn = ctrl.wait_for("sensor timeout", |l| l.contains("sensor timeout"));
     assert!(warn.contains("degraded"), "{warn}");
+    // The guest's jitter alone causes brief timeouts; a dead plant keeps the
+    // controller degraded: two status lines in a row (1 s apart) with faults.
+    for _ in 0..2 {
+        ctrl.wait_for("status line with faults", |l| l.contains("controller tick") && l.contains("faults true"));
+    }
     ctrl.signal("-TERM");
     let (out, err) = ctrl.finish();
     assert!(out.status.success() && !err.contains("panicked"), "{err}");
     let s = json(&out);
     assert!(s["sensor_timeouts"][0].as_u64().unwrap() >= 1, "{s}");
-    assert!(s["degraded_ticks"].as_u64().unwrap() > 0, "{s}");
+    // At least half a second degraded: far more than jitter spells (a few
+    // ticks each).
+    assert!(s["degraded_ticks"].as_u64().unwrap() >= 500, "{s}");
     let _ = std::fs::remove_file(sc);
 }
 
@@ -318,10 +326,7 @@ fn killing_the_plant_puts_the_controller_in_degraded_mode() {
 fn killing_the_controller_puts_the_plant_in_its_safe_state() {
     require_vcan();
     let sc = long_stop();
-    let mut ctrl = Node::start(&["controller", "--iface", IFACE]);
-    ctrl.wait_for("controller started", |l| l.contains("controller started"));
-    let args = plant_args(&sc);
-    let mut plant = Node::start(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let (mut ctrl, mut plant) = start_controller_then_plant(&[], &sc);
     plant.wait_for("plant running", |l| l.contains("plant running"));
     ctrl.wait_for("ABS active", |l| l.contains("abs [true"));
     ctrl.signal("-KILL");
@@ -340,18 +345,17 @@ fn killing_the_controller_puts_the_plant_in_its_safe_state() {
 fn the_controller_survives_the_interface_going_down_and_up() {
     require_vcan();
     let sc = long_stop();
-    let mut ctrl = Node::start(&["controller", "--iface", IFACE, "--json"]);
-    ctrl.wait_for("controller started", |l| l.contains("controller started"));
-    let args = plant_args(&sc);
-    let plant = Node::start(&args.iter().map(String::as_str).collect::<Vec<_>>());
-    ctrl.wait_for("Running", |l| l.contains("Running"));
+    let (mut ctrl, plant) = start_controller_then_plant(&["--json"], &sc);
     let ip = |state: &str| assert!(Command::new("ip").args(["link", "set", IFACE, state]).status().unwrap().success());
     ip("down");
     ctrl.wait_for("link down", |l| l.contains("CAN link down"));
     ip("up");
-    ctrl.wait_for("reopened", |l| l.contains("CAN link reopened"));
-    // Back to normal: sensor frames flow again and the faults clear.
-    ctrl.wait_for("sensors back", |l| l.contains("sensors back"));
+    // Back to normal: the socket reopens, sensor frames flow again and the
+    // faults clear (the two lines may come in either order).
+    let (reopened, back) = ("CAN link reopened", "sensors back");
+    let first = ctrl.wait_for("reopen or recovery", |l| l.contains(reopened) || l.contains(back));
+    let other = if first.contains(reopened) { back } else { reopened };
+    ctrl.wait_for(other, |l| l.contains(other));
     let (pout, perr) = plant.finish();
     assert!(!perr.contains("panicked"), "{perr}");
     assert!(pout.status.success(), "{perr}");
