@@ -8,6 +8,7 @@
 
 use crate::bus::CanBus;
 use crate::can::codec::{Faults, NodeState};
+use crate::can::frame::raw_id;
 use crate::can::messages as m;
 use crate::config::Config;
 use crate::linux_can::{wall_clock, SocketCanBus, SocketStats};
@@ -28,21 +29,14 @@ pub const MAX_RX_PER_TICK: usize = 256;
 /// Ticks between snapshots.
 pub const SNAPSHOT_EVERY: u64 = 100;
 
-fn raw(id: embedded_can::Id) -> u32 {
-    match id {
-        embedded_can::Id::Standard(s) => u32::from(s.as_raw()),
-        embedded_can::Id::Extended(e) => e.as_raw(),
-    }
-}
-
 /// Identifiers the controller consumes (its socket filter).
 pub fn controller_ids() -> [u32; 3] {
-    [raw(m::WheelSpeeds::MESSAGE_ID), raw(m::EcbCurrents::MESSAGE_ID), raw(m::ChassisSensors::MESSAGE_ID)]
+    [raw_id(m::WheelSpeeds::MESSAGE_ID), raw_id(m::EcbCurrents::MESSAGE_ID), raw_id(m::ChassisSensors::MESSAGE_ID)]
 }
 
 /// Identifiers the plant consumes (its socket filter).
 pub fn plant_ids() -> [u32; 3] {
-    [raw(m::PwmDuty::MESSAGE_ID), raw(m::ControllerStatus::MESSAGE_ID), raw(m::ControllerTorque::MESSAGE_ID)]
+    [raw_id(m::PwmDuty::MESSAGE_ID), raw_id(m::ControllerStatus::MESSAGE_ID), raw_id(m::ControllerTorque::MESSAGE_ID)]
 }
 
 /// What the controller tick reports every [`SNAPSHOT_EVERY`] ticks.
@@ -346,6 +340,8 @@ pub struct NodeRunStats {
     pub tx_dropped: u64,
     /// Error frames received.
     pub error_frames: u64,
+    /// Error frames by class (`linux/can/error.h`), the non-zero ones.
+    pub error_classes: Vec<(&'static str, u64)>,
     /// Link-down events.
     pub link_down_events: u64,
     /// Reopens after link-down.
@@ -386,6 +382,12 @@ impl NodeRunStats {
             tx_retries: sock.tx_retries,
             tx_dropped: sock.tx_dropped,
             error_frames: sock.error_frames,
+            error_classes: crate::linux_can::ERROR_CLASSES
+                .iter()
+                .zip(sock.error_classes)
+                .filter(|(_, n)| *n > 0)
+                .map(|(c, n)| (*c, n))
+                .collect(),
             link_down_events: sock.link_down_events,
             reopens: sock.reopens,
             warnings: rt.warnings.clone(),
@@ -416,6 +418,10 @@ impl NodeRunStats {
             "  frames                {} received, {} sent, {} rejected by E2E, {} undecodable\n  socket                {} ENOBUFS retries, {} dropped, {} error frames, {} link-down, {} reopens\n",
             self.frames_received, self.frames_sent, self.rejected_e2e, self.decode_errors, self.tx_retries, self.tx_dropped, self.error_frames, self.link_down_events, self.reopens
         );
+        if !self.error_classes.is_empty() {
+            let classes: Vec<String> = self.error_classes.iter().map(|(c, n)| format!("{c} {n}")).collect();
+            s += &format!("  error frames by class {}\n", classes.join(", "));
+        }
         if let (Some(t), Some(d)) = (self.sensor_timeouts, self.degraded_ticks) {
             s += &format!(
                 "  faults                sensor timeouts speeds/currents/chassis {}/{}/{}, {} degraded ticks\n",

@@ -106,7 +106,10 @@ fn open_socket(iface: &str, filters: &[CanFilter]) -> Result<CanSocket, SocketCa
     let sock = CanSocket::open(iface).map_err(|source| {
         let hint = match source.raw_os_error() {
             Some(libc::EAFNOSUPPORT) => " (this kernel has no CAN support: use scripts/vcan-run.sh, see docs/vcan.md)",
-            Some(libc::ENODEV) => " (no such interface: create it, e.g. scripts/vcan.sh, or `ip link set can0 up type can bitrate 1000000`)",
+            Some(libc::ENODEV) => {
+                " (no such interface: create it, e.g. scripts/vcan.sh or `ip link set can0 up type can bitrate 1000000`; \
+                 on a kernel without CAN, run under scripts/vcan-run.sh, see docs/vcan.md)"
+            }
             Some(libc::EPERM) | Some(libc::EACCES) => " (permission denied)",
             _ => "",
         };

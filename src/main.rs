@@ -401,6 +401,16 @@ fn run_bench(
     })
 }
 
+/// The plant steps its physics, and is scored, in 1 ms ticks: the DBC's
+/// cycle time.
+fn plant_rate(rt: &RtArgs) -> Result<(), Fail> {
+    if rt.rate_hz == 1000 {
+        Ok(())
+    } else {
+        Err(Fail(2, format!("--rate-hz {}: the plant runs at 1000 Hz, the DBC cycle time of its frames", rt.rate_hz)))
+    }
+}
+
 fn run() -> Result<(), Fail> {
     let cli = Cli::parse();
     match cli.command {
@@ -410,12 +420,14 @@ fn run() -> Result<(), Fail> {
             run_controller(&iface, &cfg, rt.options(), json)
         }
         Command::Plant { iface, scenario, config, seed, json, wait_s, controller_label, rt } => {
+            plant_rate(&rt)?;
             let cfg = load_config(config.as_ref())?;
             let sc = Scenario::load(&scenario).map_err(|e| Fail(2, e.to_string()))?;
             let wait = (wait_s > 0.0).then(|| Duration::from_secs_f64(wait_s));
             run_plant(&iface, &cfg, &sc, seed, wait, &controller_label, rt.options(), json)
         }
         Command::Bench { iface, scenario, controller, config, seed, json, plot, rt } => {
+            plant_rate(&rt)?;
             let mut cfg = load_config(config.as_ref())?;
             cfg.controller.abs.kind = controller.into();
             let sc = Scenario::load(&scenario).map_err(|e| Fail(2, e.to_string()))?;

@@ -8,6 +8,7 @@
 use crate::can::codec::{
     self, ChassisMsg, Decoded, DutyMsg, EcbCurrentsMsg, Faults, NodeState, StatusMsg, WheelSpeedsMsg,
 };
+use crate::can::frame::raw_id;
 use crate::can::messages as m;
 use crate::can::{CanFrame, E2eReceiver, E2eSender, E2eStats};
 use crate::config::{Config, DutyTimeoutAction, PlantSettings};
@@ -102,13 +103,6 @@ fn check_and_decode(
             stats.decode_errors += 1;
             None
         }
-    }
-}
-
-fn raw_id(id: embedded_can::Id) -> u32 {
-    match id {
-        embedded_can::Id::Standard(s) => u32::from(s.as_raw()),
-        embedded_can::Id::Extended(e) => e.as_raw(),
     }
 }
 

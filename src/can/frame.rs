@@ -24,10 +24,15 @@ impl CanFrame {
 
     /// The 11-bit identifier as a number, or the 29-bit one.
     pub fn raw_id(&self) -> u32 {
-        match self.id {
-            Id::Standard(s) => u32::from(s.as_raw()),
-            Id::Extended(e) => e.as_raw(),
-        }
+        raw_id(self.id)
+    }
+}
+
+/// An identifier as a number: the 11-bit one, or the 29-bit one.
+pub fn raw_id(id: Id) -> u32 {
+    match id {
+        Id::Standard(s) => u32::from(s.as_raw()),
+        Id::Extended(e) => e.as_raw(),
     }
 }
 
