@@ -439,9 +439,10 @@ impl Default for FaultParams {
     }
 }
 
-/// A configuration file that could not be used.
+/// An input file (configuration or scenario) that could not be used: the
+/// file, and for a content error the line and what is wrong.
 #[derive(Debug, thiserror::Error)]
-pub enum ConfigError {
+pub enum InputError {
     /// The file could not be read.
     #[error("{path}: {source}")]
     Io {
@@ -450,7 +451,7 @@ pub enum ConfigError {
         /// Why.
         source: std::io::Error,
     },
-    /// The file is not valid TOML for a configuration, or a value is out of range.
+    /// The file is not valid TOML of its kind, or a value is out of range.
     #[error("{path}:{line}: {message}")]
     Invalid {
         /// The file.
@@ -461,6 +462,9 @@ pub enum ConfigError {
         message: String,
     },
 }
+
+/// A configuration file that could not be used.
+pub type ConfigError = InputError;
 
 /// 1-based line of byte offset `pos` in `text`.
 pub fn line_of(text: &str, pos: usize) -> usize {

@@ -1,11 +1,11 @@
 //! Scenarios: initial speed, pedal profile and road. Built-in ones by name,
 //! or TOML files (format in docs/scenarios.md).
 
-use crate::config::line_of;
+use crate::config::{line_of, InputError};
 use crate::plant::road::{Road, Segment, Side};
 use crate::plant::tire::{self, Burckhardt};
 use serde::Deserialize;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use toml::Spanned;
 
 /// A stop to run.
@@ -81,24 +81,9 @@ pub enum ScenarioError {
         /// The built-in names.
         available: String,
     },
-    /// The file could not be read.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// Why.
-        source: std::io::Error,
-    },
-    /// The file has an error.
-    #[error("{path}:{line}: {message}")]
-    Invalid {
-        /// The file.
-        path: PathBuf,
-        /// 1-based line.
-        line: usize,
-        /// What is wrong.
-        message: String,
-    },
+    /// The file could not be read, or has an error at a line.
+    #[error(transparent)]
+    File(#[from] InputError),
 }
 
 #[derive(Deserialize)]
@@ -145,16 +130,14 @@ impl Scenario {
         if !path.exists() {
             return Err(ScenarioError::Unknown { name: name_or_path.into(), available: builtin_names().join(", ") });
         }
-        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io { path: path.into(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| InputError::Io { path: path.into(), source })?;
         Self::parse(&text, path)
     }
 
     /// Parses scenario TOML; `path` names the file in errors.
     pub fn parse(text: &str, path: &Path) -> Result<Self, ScenarioError> {
-        let invalid = |pos: usize, message: String| ScenarioError::Invalid {
-            path: path.into(),
-            line: line_of(text, pos),
-            message,
+        let invalid = |pos: usize, message: String| {
+            ScenarioError::File(InputError::Invalid { path: path.into(), line: line_of(text, pos), message })
         };
         let file: ScenarioFile = toml::from_str(text)
             .map_err(|e| invalid(e.span().map_or(0, |s| s.start), e.message().trim().to_string()))?;
@@ -352,7 +335,7 @@ mod tests {
 
     fn line(r: Result<Scenario, ScenarioError>) -> (usize, String) {
         match r {
-            Err(ScenarioError::Invalid { line, message, .. }) => (line, message),
+            Err(ScenarioError::File(InputError::Invalid { line, message, .. })) => (line, message),
             other => panic!("expected an Invalid error, got {other:?}"),
         }
     }
