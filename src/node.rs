@@ -106,7 +106,7 @@ fn check_and_decode(
     }
 }
 
-/// Why a wheel or the whole controller is degraded.
+/// When a message was last accepted, for its timeout.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Freshness {
     /// Tick of the newest accepted frame.

@@ -20,32 +20,10 @@ pub struct Report {
     pub seed: u64,
     /// Speed at the start.
     pub initial_speed_mps: f64,
-    /// Whether the vehicle stopped within the scenario's time.
-    pub stopped: bool,
-    /// From the first brake application to standstill.
-    pub stop_time_s: f64,
-    /// Distance from the first brake application to standstill.
-    pub stopping_distance_m: f64,
-    /// The best stop this vehicle can make on this road from the same instant.
-    pub ideal_stopping_distance_m: f64,
-    /// Stopping distance over the ideal one.
-    pub stopping_distance_ratio: f64,
-    /// R13-H adhesion utilisation z_AL / k_M (null if the window was not covered).
-    pub adhesion_utilisation: Option<f64>,
-    /// Mean deceleration 45 -> 15 km/h, in g.
-    pub z_al: Option<f64>,
-    /// Dynamic-load-weighted peak adhesion over the same window.
-    pub k_m: Option<f64>,
-    /// Largest slip above 15 km/h.
-    pub max_slip: Wheels<f64>,
-    /// Time with slip above 0.5 while above 15 km/h.
-    pub lock_time_s: Wheels<f64>,
-    /// Time in ABS mode.
-    pub abs_active_time_s: Wheels<f64>,
-    /// RMS of slip minus target while in ABS mode.
-    pub slip_rms_error: Wheels<Option<f64>>,
-    /// Mean slip while in ABS mode.
-    pub mean_abs_slip: Wheels<Option<f64>>,
+    /// The scored stop: distances, times, adhesion, per-wheel slip and
+    /// lock-up (its fields are keys of the JSON object).
+    #[serde(flatten)]
+    pub score: Score,
     /// Target slip of the controller.
     pub target_slip: f64,
     /// Frames sent by the nodes.
@@ -145,19 +123,7 @@ impl Report {
             controller: controller.into(),
             seed,
             initial_speed_mps,
-            stopped: s.stopped,
-            stop_time_s: s.stop_time_s,
-            stopping_distance_m: s.stopping_distance_m,
-            ideal_stopping_distance_m: s.ideal_stopping_distance_m,
-            stopping_distance_ratio: s.stopping_distance_ratio,
-            adhesion_utilisation: s.adhesion_utilisation,
-            z_al: s.z_al,
-            k_m: s.k_m,
-            max_slip: s.max_slip,
-            lock_time_s: s.lock_time_s,
-            abs_active_time_s: s.abs_active_time_s,
-            slip_rms_error: s.slip_rms_error,
-            mean_abs_slip: s.mean_abs_slip,
+            score: s.clone(),
             target_slip,
             frames_sent: frames.sent,
             frames_received: frames.received,
@@ -189,39 +155,49 @@ impl Report {
         let _ = writeln!(
             o,
             "  stop                   {:8.2} s, {:.2} m{}",
-            self.stop_time_s,
-            self.stopping_distance_m,
-            if self.stopped { "" } else { "  (NOT STOPPED within the scenario's time)" }
+            self.score.stop_time_s,
+            self.score.stopping_distance_m,
+            if self.score.stopped { "" } else { "  (NOT STOPPED within the scenario's time)" }
         );
         let _ = writeln!(
             o,
             "  ideal stop             {:8.2} m  (tire peak or ECB limit on every wheel)",
-            self.ideal_stopping_distance_m
+            self.score.ideal_stopping_distance_m
         );
-        let _ = writeln!(o, "  distance ratio         {:8.3}", self.stopping_distance_ratio);
+        let _ = writeln!(o, "  distance ratio         {:8.3}", self.score.stopping_distance_ratio);
         let _ = writeln!(
             o,
             "  adhesion utilisation   {:>8}  (z_AL {} g / k_M {}, R13-H pass >= 0.75)",
-            opt(self.adhesion_utilisation),
-            opt(self.z_al),
-            opt(self.k_m)
+            opt(self.score.adhesion_utilisation),
+            opt(self.score.z_al),
+            opt(self.score.k_m)
         );
         let _ = writeln!(o, "  per wheel                   FL     FR     RL     RR");
-        let _ = writeln!(o, "  max slip (>15 km/h)     {}", w4(&self.max_slip, 3));
-        let _ = writeln!(o, "  lock time s (>0.5)      {}", w4(&self.lock_time_s, 3));
-        let _ = writeln!(o, "  ABS active s            {}", w4(&self.abs_active_time_s, 3));
-        let _ = writeln!(o, "  mean slip in ABS        {}", w4o(&self.mean_abs_slip));
-        let _ = writeln!(o, "  slip RMS error in ABS   {}  (target {})", w4o(&self.slip_rms_error), self.target_slip);
+        let _ = writeln!(o, "  max slip (>15 km/h)     {}", w4(&self.score.max_slip, 3));
+        let _ = writeln!(o, "  lock time s (>0.5)      {}", w4(&self.score.lock_time_s, 3));
+        let _ = writeln!(o, "  ABS active s            {}", w4(&self.score.abs_active_time_s, 3));
+        let _ = writeln!(o, "  mean slip in ABS        {}", w4o(&self.score.mean_abs_slip));
+        let _ =
+            writeln!(o, "  slip RMS error in ABS   {}  (target {})", w4o(&self.score.slip_rms_error), self.target_slip);
         let _ = writeln!(
             o,
             "  frames                 {} sent, {} received, {} rejected",
             self.frames_sent, self.frames_received, self.frames_rejected
         );
+        if self.duty_timeouts > 0 {
+            let _ = writeln!(o, "  duty timeouts          {:8}  (ECB drivers in their safe state)", self.duty_timeouts);
+        }
         let _ = writeln!(
             o,
-            "  wall time              {:8.3} s  (real-time factor {:.0}x)",
+            "  wall time              {:8.3} s  (real-time factor {:.1}x)",
             self.wall_time_s, self.real_time_factor
         );
+        if let Some(h) = &self.hil {
+            o.push_str(&h.plant.to_text("plant"));
+            if let Some(c) = &h.controller {
+                o.push_str(&c.to_text("controller"));
+            }
+        }
         o
     }
 }
@@ -242,16 +218,43 @@ pub fn results_table(reports: &[Report]) -> String {
             "| {} | {} | {} | {:.2} | {:.1} | {:.1} | {:.3} | {} | {} | {} | {} |",
             r.scenario,
             r.controller,
-            if r.stopped { "yes" } else { "no" },
-            r.stop_time_s,
-            r.stopping_distance_m,
-            r.ideal_stopping_distance_m,
-            r.stopping_distance_ratio,
-            f3(r.adhesion_utilisation),
-            w(&r.max_slip),
-            w(&r.lock_time_s),
-            w(&r.abs_active_time_s)
+            if r.score.stopped { "yes" } else { "no" },
+            r.score.stop_time_s,
+            r.score.stopping_distance_m,
+            r.score.ideal_stopping_distance_m,
+            r.score.stopping_distance_ratio,
+            f3(r.score.adhesion_utilisation),
+            w(&r.score.max_slip),
+            w(&r.score.lock_time_s),
+            w(&r.score.abs_active_time_s)
         );
     }
     o
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+    use crate::hil::NodeRunStats;
+    use crate::scenario::Scenario;
+    use crate::sim::{self, SimOptions};
+
+    #[test]
+    fn text_report_carries_the_real_time_statistics_of_a_socketcan_run() {
+        let cfg = Config::default();
+        let sc = Scenario::load("wet-jennite").unwrap();
+        let mut r = Report::from_run(&sim::run(&cfg, &sc, SimOptions::default()), 1, 0.1);
+        assert!(!r.to_text().contains("missed deadlines"), "sim has no real-time section");
+        let node = |missed| NodeRunStats { iface: "vcan0".into(), missed_deadlines: missed, ..NodeRunStats::default() };
+        r.hil = Some(HilSummary { plant: node(3), controller: Some(node(4)) });
+        r.duty_timeouts = 2;
+        let text = r.to_text();
+        assert!(text.contains("plant on vcan0") && text.contains("3 missed deadlines"), "{text}");
+        assert!(text.contains("controller on vcan0") && text.contains("4 missed deadlines"), "{text}");
+        assert!(text.contains("duty timeouts"), "{text}");
+        // The JSON keeps every scored key at the top level.
+        let v: serde_json::Value = serde_json::from_str(&r.to_json()).unwrap();
+        assert!(v["stopping_distance_ratio"].is_number() && v["hil"]["controller"]["missed_deadlines"] == 4);
+    }
 }

@@ -21,33 +21,33 @@ const FRONT: [usize; 2] = [0, 1];
 fn without_abs_the_front_wheels_lock_on_wet_jennite() {
     let r = stop("wet-jennite", ControllerKind::None, SimOptions::default());
     for w in FRONT {
-        assert!(r.max_slip.0[w] > 0.7, "front slip {:?}", r.max_slip);
+        assert!(r.score.max_slip.0[w] > 0.7, "front slip {:?}", r.score.max_slip);
     }
-    assert!(r.lock_time_s.0[0] > 1.0, "lock time {:?}", r.lock_time_s);
+    assert!(r.score.lock_time_s.0[0] > 1.0, "lock time {:?}", r.score.lock_time_s);
 }
 
 #[test]
 fn smc_holds_slip_near_target_and_stops_shorter_on_wet_jennite() {
     let smc = stop("wet-jennite", ControllerKind::Smc, SimOptions::default());
     let none = stop("wet-jennite", ControllerKind::None, SimOptions::default());
-    assert!(smc.stopped && none.stopped);
-    for (w, t) in smc.lock_time_s.0.iter().enumerate() {
+    assert!(smc.score.stopped && none.score.stopped);
+    for (w, t) in smc.score.lock_time_s.0.iter().enumerate() {
         assert!(*t <= 0.1, "wheel {w} spent {t} s above slip 0.5 above 15 km/h");
     }
     for w in FRONT {
-        let mean = smc.mean_abs_slip.0[w].expect("front ABS was active");
+        let mean = smc.score.mean_abs_slip.0[w].expect("front ABS was active");
         assert!((mean - 0.2).abs() <= 0.05, "front mean slip in ABS {mean}");
-        assert!(smc.abs_active_time_s.0[w] > 3.0, "ABS active only {} s", smc.abs_active_time_s.0[w]);
+        assert!(smc.score.abs_active_time_s.0[w] > 3.0, "ABS active only {} s", smc.score.abs_active_time_s.0[w]);
     }
     assert!(
-        smc.stopping_distance_m < none.stopping_distance_m,
+        smc.score.stopping_distance_m < none.score.stopping_distance_m,
         "smc {} m vs none {} m",
-        smc.stopping_distance_m,
-        none.stopping_distance_m
+        smc.score.stopping_distance_m,
+        none.score.stopping_distance_m
     );
     // The acceptance figures for the paper's test.
-    assert!(smc.stopping_distance_ratio <= 1.10, "ratio {}", smc.stopping_distance_ratio);
-    assert!(smc.adhesion_utilisation.expect("45-15 km/h covered") >= 0.90);
+    assert!(smc.score.stopping_distance_ratio <= 1.10, "ratio {}", smc.score.stopping_distance_ratio);
+    assert!(smc.score.adhesion_utilisation.expect("45-15 km/h covered") >= 0.90);
 }
 
 #[test]
@@ -58,8 +58,8 @@ fn smc_never_locks_a_wheel_on_any_single_surface() {
             continue;
         }
         let r = stop(name, ControllerKind::Smc, SimOptions::default());
-        assert!(r.stopped, "{name}: did not stop");
-        for (w, t) in r.lock_time_s.0.iter().enumerate() {
+        assert!(r.score.stopped, "{name}: did not stop");
+        for (w, t) in r.score.lock_time_s.0.iter().enumerate() {
             assert!(*t <= 0.1, "{name}: wheel {w} locked for {t} s");
         }
     }
@@ -70,16 +70,16 @@ fn smc_keeps_wheels_unlocked_across_mu_jumps_and_split_mu() {
     for name in ["high-to-low", "low-to-high", "split-mu"] {
         let r = stop(name, ControllerKind::Smc, SimOptions::default());
         let n = stop(name, ControllerKind::None, SimOptions::default());
-        assert!(r.lock_time_s.0.iter().all(|t| *t <= 0.1), "{name}: {:?}", r.lock_time_s);
-        assert!(r.stopping_distance_m < n.stopping_distance_m, "{name}: ABS stop is not shorter");
+        assert!(r.score.lock_time_s.0.iter().all(|t| *t <= 0.1), "{name}: {:?}", r.score.lock_time_s);
+        assert!(r.score.stopping_distance_m < n.score.stopping_distance_m, "{name}: ABS stop is not shorter");
     }
 }
 
 #[test]
 fn a_millisecond_of_bus_latency_does_not_break_the_loop() {
     let r = stop("wet-jennite", ControllerKind::Smc, SimOptions { seed: 1, bus_latency_ms: 1 });
-    assert!(r.lock_time_s.0.iter().all(|t| *t <= 0.1), "{:?}", r.lock_time_s);
-    assert!(r.stopping_distance_ratio <= 1.15, "{}", r.stopping_distance_ratio);
+    assert!(r.score.lock_time_s.0.iter().all(|t| *t <= 0.1), "{:?}", r.score.lock_time_s);
+    assert!(r.score.stopping_distance_ratio <= 1.15, "{}", r.score.stopping_distance_ratio);
 }
 
 #[test]
@@ -87,8 +87,8 @@ fn runs_are_deterministic_per_seed_and_frames_all_pass_e2e() {
     let a = stop("snow", ControllerKind::Smc, SimOptions { seed: 9, bus_latency_ms: 0 });
     let b = stop("snow", ControllerKind::Smc, SimOptions { seed: 9, bus_latency_ms: 0 });
     let c = stop("snow", ControllerKind::Smc, SimOptions { seed: 10, bus_latency_ms: 0 });
-    assert_eq!(a.stopping_distance_m, b.stopping_distance_m);
-    assert_ne!(a.stopping_distance_m, c.stopping_distance_m);
+    assert_eq!(a.score.stopping_distance_m, b.score.stopping_distance_m);
+    assert_ne!(a.score.stopping_distance_m, c.score.stopping_distance_m);
     assert_eq!(a.frames_rejected, 0);
     assert!(a.frames_received > 4 * 1000 * 10, "a 10+ s stop carries 4 control frames per ms");
 }
