@@ -3,10 +3,9 @@
 //! window, slip, lock-up, brake releases and duty chatter per wheel.
 //!
 //! The best braking ([`IdealBraking`]) is a bound no controller can beat on
-//! this plant: each wheel at the slip that gives it the most force, with the
-//! ECB's full-current torque at the wheel speed of that slip (the Kloss
-//! characteristic gives a slipping wheel more torque above the critical
-//! speed), the wheel's spin inertia, load transfer, rolling resistance and
+//! this plant: each wheel at the slip that gives it the most force that the
+//! ECB's full-current torque at the wheel speed of that slip can hold and
+//! that the wheel can reach from rolling, the wheel's spin inertia, load transfer, rolling resistance and
 //! drag, all as `plant::Plant::step` models them.
 
 use crate::config::Config;
@@ -91,16 +90,44 @@ impl PeakTire {
     }
 }
 
+/// Per wheel, whether the wheel may be at any slip the ECB can hold it at.
+///
+/// A wheel starts a stop rolling, and from there it can only reach the
+/// slips below the first point where the tire's force meets what the ECB
+/// at full current brakes it with. Where the ECB cannot hold the tire's
+/// peak (high friction at high speed, on this truck), the slips beyond that
+/// point are out of reach: the tire spins the wheel back up. Once the ECB
+/// has been able to brake a wheel to the slip of the ECB's own torque peak
+/// on this stop (the wheel at the critical speed: a low friction surface,
+/// a lower speed), the wheel may have been locked and
+/// may carry any slip onto what follows, such as the high-slip branch of
+/// the Kloss curve on a dry patch after ice.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Freed(pub Wheels<bool>);
+
+impl Freed {
+    /// Adds the wheels of `other`.
+    pub fn join(&mut self, other: Freed) {
+        for w in Wheel::ALL {
+            self.0[w] |= other.0[w];
+        }
+    }
+}
+
 /// The best braking this vehicle can do on a road: the deceleration bound
 /// `A(x, v)` and the ideal stop it integrates to.
 ///
-/// Per wheel, the best force at vehicle speed `v` is the maximum over
-/// kinematic slip `s` in 0..1 of
-/// `min(mu(s') Fz, (T_ecb,max(v (1 - s) / R) - I (1 - s) a / R) / R)`:
-/// the tire's force at that slip (`s' = s v / max(v, slip floor)`, the
-/// plant's slip), and what the ECB at full current can hold the wheel there
-/// with, less the torque that decelerates the wheel's spin inertia `I`
-/// along with the vehicle (`a` the deceleration, slip held). The loads `Fz`
+/// Per wheel, the best force at vehicle speed `v` is the tire's force
+/// `mu(s') Fz` at the largest kinematic slip `s` the wheel can be held at
+/// and reached from rolling, up to the tire's peak (`s' = s v / max(v, slip
+/// floor)`, the plant's slip). A slip is held when the ECB at full current,
+/// `(T_ecb,max(v (1 - s) / R) - I (1 - s) a / R) / R`, brakes at least as
+/// hard as the tire's force: that is its torque at the wheel speed of that
+/// slip, less the torque that decelerates the wheel's spin inertia `I`
+/// along with the vehicle (`a` the deceleration, slip held). Where the ECB
+/// cannot hold the tire's peak, the best is where the two curves first
+/// meet; the slips beyond, up to the Kloss curve's high-slip crossing, are
+/// not reachable (the tire spins the wheel back up). The loads `Fz`
 /// follow the deceleration (fixed point), and rolling resistance and drag
 /// add to the tire forces.
 #[derive(Debug, Clone)]
@@ -137,15 +164,20 @@ impl<'a> IdealBraking<'a> {
 
     /// The best deceleration (>= 0) this vehicle can have with its front
     /// axle at `position_m` and speed `speed_mps`: the sum of every wheel's
-    /// best force and the resistances, over the mass.
-    pub fn decel_mps2(&self, position_m: f64, speed_mps: f64) -> f64 {
-        self.decel_from(position_m, speed_mps, 0.0)
+    /// best force and the resistances, over the mass. `freed` is the
+    /// wheels' reach so far on this stop (start from `Freed::default()`);
+    /// it is updated with the wheels whose ECB can lock them here.
+    pub fn decel_mps2(&self, position_m: f64, speed_mps: f64, freed: &mut Freed) -> f64 {
+        let (decel, frees) = self.decel_from(position_m, speed_mps, 0.0, *freed);
+        freed.join(frees);
+        decel
     }
 
-    /// [`Self::decel_mps2`], solving the load-transfer fixed point from `guess`.
-    fn decel_from(&self, position_m: f64, speed_mps: f64, guess: f64) -> f64 {
+    /// [`Self::decel_mps2`], solving the load-transfer fixed point from
+    /// `guess`; also which wheels the ECB can take to any slip from there.
+    fn decel_from(&self, position_m: f64, speed_mps: f64, guess: f64, freed: Freed) -> (f64, Freed) {
         if speed_mps <= 0.0 {
-            return 0.0;
+            return (0.0, Freed::default());
         }
         let v = &self.cfg.vehicle;
         let tires = Wheel::ALL.map(|w| {
@@ -153,14 +185,13 @@ impl<'a> IdealBraking<'a> {
             self.peak_tire(pos, w.is_left())
         });
         let resistance = v.resistance_n(speed_mps);
-        let phi = |decel: f64| {
+        let wheels = |decel: f64| {
             let loads = v.normal_loads_n(-decel);
-            let force: f64 = Wheel::ALL
-                .into_iter()
-                .map(|w| self.wheel_force_n(&tires[w as usize], speed_mps, loads[w], decel, self.inertia_kgm2[w]))
-                .sum();
-            (force + resistance) / v.mass_kg
+            Wheel::ALL.map(|w| {
+                self.wheel_force_n(&tires[w as usize], speed_mps, loads[w], decel, self.inertia_kgm2[w], freed.0[w])
+            })
         };
+        let phi = |decel: f64| (wheels(decel).iter().map(|(f, _)| f).sum::<f64>() + resistance) / v.mass_kg;
         // decel = phi(decel); phi's slope is small (load transfer times mu,
         // about 0.2), so the secant method converges in a few steps.
         let (mut a0, mut r0) = (guess, phi(guess) - guess);
@@ -173,31 +204,63 @@ impl<'a> IdealBraking<'a> {
             let next = a1 - r1 * (a1 - a0) / (r1 - r0);
             (a0, r0, a1) = (a1, r1, next);
         }
-        a1
+        (a1, Freed(Wheels(wheels(a1).map(|(_, frees)| frees))))
     }
 
-    /// The best braking force of one wheel (see the type's documentation).
-    fn wheel_force_n(&self, t: &PeakTire, speed_mps: f64, fz_n: f64, decel: f64, inertia: f64) -> f64 {
+    /// The best braking force of one wheel (see the type's documentation),
+    /// and whether the ECB at full current can brake the wheel from here to
+    /// the slip of its own torque peak (and so, on any surface, to any slip
+    /// it can hold). `freed`: the wheel
+    /// may be at any slip the ECB can hold it at (see [`Freed`]).
+    fn wheel_force_n(
+        &self,
+        t: &PeakTire,
+        speed_mps: f64,
+        fz_n: f64,
+        decel: f64,
+        inertia: f64,
+        freed: bool,
+    ) -> (f64, bool) {
         let (ecb, r) = (&self.cfg.ecb, self.cfg.vehicle.wheel_radius_m);
         let scale = speed_mps / speed_mps.max(self.cfg.plant.slip_speed_floor_mps);
         let spin = inertia * decel.max(0.0) / r;
         let tire = |s: f64| t.tire.mu(s * scale) * fz_n;
         let brake = |s: f64| (ecb.max_torque_nm(speed_mps * (1.0 - s) / r) - spin * (1.0 - s)) / r;
-        // Both are unimodal in s, so their minimum is too: its maximum is the
-        // tire's peak, the brake's peak, or where they cross in between.
+        // The tire's force rises up to its peak: the tire's peak is the best
+        // held force when the ECB can hold it there.
         let s_tire = (t.peak_slip / scale).min(1.0);
         // Above the slip floor the tire's peak is reachable and known.
         let f_tire = if scale >= 1.0 { t.peak_mu * fz_n } else { tire(s_tire) };
         let b_tire = brake(s_tire);
         if f_tire <= b_tire {
-            return f_tire.max(0.0);
+            return (f_tire.max(0.0), true);
         }
         let s_brake = self.brake_peak_slip(speed_mps, spin);
-        let (f_brake, b_brake) = (tire(s_brake), brake(s_brake));
-        if b_brake <= f_brake {
-            return b_brake.max(0.0);
+        if freed {
+            // Any held slip: both curves are unimodal in s, so the best of
+            // their minimum is the brake's peak or where they cross between
+            // the tire's peak and the brake's (the Kloss characteristic
+            // gives a slipping wheel more torque above the critical speed).
+            let (f_brake, b_brake) = (tire(s_brake), brake(s_brake));
+            if b_brake <= f_brake {
+                return (b_brake.max(0.0), true);
+            }
+            let (_, force) = crossing(tire, brake, (s_tire, f_tire - b_tire), (s_brake, f_brake - b_brake));
+            return (force.max(0.0), true);
         }
-        crossing(tire, brake, (s_tire, f_tire - b_tire), (s_brake, f_brake - b_brake)).max(0.0)
+        // From rolling, the wheel can only be held where the tire's force is
+        // at most what the ECB holds it with, on the first such stretch from
+        // zero slip: between it and the tire's peak the tire turns the wheel
+        // back up however hard the ECB brakes. So the best is where the
+        // rising tire curve first meets the brake's. If that is at or past
+        // the brake's own peak (the wheel below the critical speed, as on
+        // ice), the wheel can be taken to any slip the brake holds anywhere.
+        let b_zero = brake(0.0);
+        if b_zero <= 0.0 {
+            return (0.0, false);
+        }
+        let (s_held, force) = crossing(tire, brake, (0.0, tire(0.0) - b_zero), (s_tire, f_tire - b_tire));
+        (force.max(0.0), s_held >= s_brake)
     }
 
     /// Slip at which `T_ecb,max(v (1 - s) / R) - spin (1 - s)` peaks: with
@@ -243,23 +306,29 @@ impl<'a> IdealBraking<'a> {
         // The surfaces a step sees are those between the last edge passed
         // and the next: a step never straddles a change of friction.
         let (mut next_edge, mut floor) = (0, f64::NEG_INFINITY);
+        let mut freed = Freed::default();
         while v > v_end + 1e-12 {
             let ceiling = edges.get(next_edge).map_or(f64::INFINITY, |e| e - 1e-9);
+            // The reach is that at the step's start: a wheel that becomes
+            // free on the step is at the tire's peak, where both agree.
+            let reach = freed;
             let slope = |x: f64, v: f64, guess: f64| {
-                let a = self.decel_from(x.max(floor).min(ceiling), v, guess).max(1e-9);
-                (v / a, 1.0 / a, a)
+                let (a, frees) = self.decel_from(x.max(floor).min(ceiling), v, guess, reach);
+                let a = a.max(1e-9);
+                (v / a, 1.0 / a, a, frees)
             };
             let mut h = IDEAL_STEP_MPS.min(IDEAL_STEP_REL * v).min(v - v_end);
-            let (k1x, k1t, a1) = slope(x, v, a);
+            let (k1x, k1t, a1, frees) = slope(x, v, a);
             a = a1;
+            freed.join(frees);
             // Shorten the step to end on the next edge (Euler estimate; what
             // is left over is covered by the next step).
             if x + h * k1x > ceiling {
                 h = ((ceiling - x) / k1x).max(1e-9);
             }
-            let (k2x, k2t, _) = slope(x + 0.5 * h * k1x, v - 0.5 * h, a);
-            let (k3x, k3t, _) = slope(x + 0.5 * h * k2x, v - 0.5 * h, a);
-            let (k4x, k4t, _) = slope(x + h * k3x, v - h, a);
+            let (k2x, k2t, _, _) = slope(x + 0.5 * h * k1x, v - 0.5 * h, a);
+            let (k3x, k3t, _, _) = slope(x + 0.5 * h * k2x, v - 0.5 * h, a);
+            let (k4x, k4t, _, _) = slope(x + h * k3x, v - h, a);
             x += h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x);
             t += h / 6.0 * (k1t + 2.0 * k2t + 2.0 * k3t + k4t);
             v -= h;
@@ -271,9 +340,9 @@ impl<'a> IdealBraking<'a> {
     }
 }
 
-/// The value of `min(f, g)` where `f - g` changes sign between the two
-/// (slip, f - g) brackets: Illinois regula falsi.
-fn crossing(f: impl Fn(f64) -> f64, g: impl Fn(f64) -> f64, a: (f64, f64), b: (f64, f64)) -> f64 {
+/// The slip where `f - g` changes sign between the two (slip, f - g)
+/// brackets, and the value of `min(f, g)` there: Illinois regula falsi.
+fn crossing(f: impl Fn(f64) -> f64, g: impl Fn(f64) -> f64, a: (f64, f64), b: (f64, f64)) -> (f64, f64) {
     let ((mut lo, mut d_lo), (mut hi, mut d_hi)) = (a, b);
     let mut iterations = 0;
     loop {
@@ -282,7 +351,7 @@ fn crossing(f: impl Fn(f64) -> f64, g: impl Fn(f64) -> f64, a: (f64, f64), b: (f
         let d = fs - gs;
         iterations += 1;
         if d.abs() <= 1e-9 * fs.abs().max(1.0) || (hi - lo).abs() < 1e-13 || iterations >= 60 {
-            return fs.min(gs);
+            return (s, fs.min(gs));
         }
         if (d > 0.0) == (d_hi > 0.0) {
             (hi, d_hi) = (s, d);
@@ -372,14 +441,20 @@ fn adhesion(ideal: &IdealBraking<'_>, braking: &[Sample], dt: f64) -> (Option<f6
     };
     // The bound is smooth along the trajectory between changes of surface:
     // it is evaluated every K_M_STRIDE samples and interpolated in between,
-    // and at every sample where an axle crosses onto another surface.
-    let at = |s: &Sample, guess: f64| ideal.decel_from(s.truth.distance_m, s.truth.speed_mps, guess);
-    let (mut k, mut decel_k) = (lo, at(&braking[lo], 0.0));
-    add(&braking[lo], decel_k);
+    // and at every sample where an axle crosses onto another surface. The
+    // wheels' reach (see [`Freed`]) builds up from the start of braking.
+    let mut freed = Freed::default();
+    let mut at = |s: &Sample, guess: f64| {
+        let (decel, frees) = ideal.decel_from(s.truth.distance_m, s.truth.speed_mps, guess, freed);
+        freed.join(frees);
+        decel
+    };
+    let (mut k, mut decel_k) = (0, at(&braking[0], 0.0));
+    add(&braking[0], decel_k);
     while k < hi {
         let next = (k + K_M_STRIDE).min(hi);
         let (x0, x1) = (braking[k].truth.distance_m, braking[next].truth.distance_m);
-        if ideal.edges.iter().any(|e| *e > x0 && *e <= x1) {
+        if ideal.edges.iter().any(|e| *e > x0 && *e <= x1) || k < lo && next >= lo {
             for s in &braking[k + 1..=next] {
                 decel_k = at(s, decel_k);
                 add(s, decel_k);
@@ -510,17 +585,34 @@ mod tests {
         assert!(d > tire_bound * 1.05, "ECB torque limits the front: {d} vs {tire_bound}");
     }
 
-    /// The wheel force by brute force over a fine slip grid.
-    fn grid_force(b: &IdealBraking<'_>, t: &PeakTire, v: f64, fz: f64, decel: f64, inertia: f64) -> f64 {
+    /// (tire force, ECB force) over a fine slip grid from 0 to 1.
+    fn grid(b: &IdealBraking<'_>, t: &PeakTire, v: f64, fz: f64, decel: f64, inertia: f64) -> Vec<(f64, f64)> {
         let (cfg, r) = (b.cfg, b.cfg.vehicle.wheel_radius_m);
         let scale = v / v.max(cfg.plant.slip_speed_floor_mps);
         (0..=200_000)
             .map(|i| {
                 let s = f64::from(i) / 200_000.0;
                 let brake = (cfg.ecb.max_torque_nm(v * (1.0 - s) / r) - inertia * decel / r * (1.0 - s)) / r;
-                (t.tire.mu(s * scale) * fz).min(brake)
+                (t.tire.mu(s * scale) * fz, brake)
             })
-            .fold(0.0, f64::max)
+            .collect()
+    }
+
+    /// The best force of a freed wheel by brute force: the best of
+    /// min(tire, ECB) over every slip.
+    fn grid_force(b: &IdealBraking<'_>, t: &PeakTire, v: f64, fz: f64, decel: f64, inertia: f64) -> f64 {
+        grid(b, t, v, fz, decel, inertia).iter().map(|(f, g)| f.min(*g)).fold(0.0, f64::max)
+    }
+
+    /// The best force of a wheel from rolling by brute force: the best tire
+    /// force over the slips reached from zero without passing a slip the
+    /// ECB cannot hold.
+    fn grid_force_rolling(b: &IdealBraking<'_>, t: &PeakTire, v: f64, fz: f64, decel: f64, inertia: f64) -> f64 {
+        let g = grid(b, t, v, fz, decel, inertia);
+        // Up to and including the first slip the ECB cannot hold (where
+        // the tire meets the ECB, min(tire, ECB) is the crossing force).
+        let reach = g.iter().position(|(f, brake)| f > brake).map_or(g.len(), |i| i + 1);
+        g[..reach].iter().map(|(f, brake)| f.min(*brake)).fold(0.0, f64::max)
     }
 
     #[test]
@@ -533,9 +625,13 @@ mod tests {
             let t = PeakTire::new(tire);
             for v in [0.3, 0.8, 3.0, 8.0, 11.0, 15.0, 27.8, 40.0] {
                 for (fz, decel) in [(9000.0, 11.0), (5000.0, 4.0), (2000.0, 0.5)] {
-                    let fast = b.wheel_force_n(&t, v, fz, decel, 2.8);
+                    let (fast, _) = b.wheel_force_n(&t, v, fz, decel, 2.8, true);
                     let slow = grid_force(&b, &t, v, fz, decel, 2.8);
                     assert!(fast >= slow - 1e-6 && fast <= slow * (1.0 + 1e-5) + 1e-6, "{name} {v}: {fast} vs {slow}");
+                    let (fast, _) = b.wheel_force_n(&t, v, fz, decel, 2.8, false);
+                    let slow = grid_force_rolling(&b, &t, v, fz, decel, 2.8);
+                    let tol = 2e-4 * slow + 1e-6;
+                    assert!((fast - slow).abs() <= tol, "{name} {v} from rolling: {fast} vs {slow}");
                 }
             }
         }
@@ -550,10 +646,19 @@ mod tests {
         let t = PeakTire::new(tire);
         let v = 100.0 / 3.6;
         let free_rolling = cfg.ecb.max_torque_nm(v / cfg.vehicle.wheel_radius_m) / cfg.vehicle.wheel_radius_m;
-        let best = b.wheel_force_n(&t, v, 9000.0, 0.0, 0.0);
+        let (best, _) = b.wheel_force_n(&t, v, 9000.0, 0.0, 0.0, true);
         assert!(best > 1.2 * free_rolling, "{best} vs {free_rolling}");
         // The ECB's own peak is the most it can give.
         assert!(best <= cfg.ecb.peak_torque_nm / cfg.vehicle.wheel_radius_m + 1e-9);
+        // From rolling the wheel only reaches the first crossing: a little
+        // more than the free-rolling torque (the wheel turns slower), far
+        // less than the high-slip branch, and the wheel is not freed.
+        let (rolling, frees) = b.wheel_force_n(&t, v, 9000.0, 0.0, 0.0, false);
+        assert!(rolling > free_rolling && rolling < 1.1 * free_rolling, "{rolling} vs {free_rolling}");
+        assert!(!frees);
+        // On ice the ECB takes the wheel anywhere: freed.
+        let ice = PeakTire::new(surface("ice").unwrap().tire);
+        assert!(b.wheel_force_n(&ice, v, 9000.0, 0.0, 0.0, false).1);
     }
 
     #[test]
@@ -578,7 +683,7 @@ mod tests {
                         (tire.mu(s) * fz, cfg.ecb.max_torque_nm(v * (1.0 - s) / r) / r)
                     })
                     .collect();
-                let best = b.wheel_force_n(&t, v, fz, 0.0, 0.0);
+                let (best, _) = b.wheel_force_n(&t, v, fz, 0.0, 0.0, true);
                 for p in &pts {
                     for q in &pts {
                         for k in 1..10 {

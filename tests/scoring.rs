@@ -4,7 +4,7 @@
 //! calculation and with a fine integration of the same bound.
 
 use abs_hil::config::{Config, ControllerKind};
-use abs_hil::metrics::{ideal_stop, IdealBraking};
+use abs_hil::metrics::{ideal_stop, Freed, IdealBraking};
 use abs_hil::plant::road::Road;
 use abs_hil::plant::tire::surface;
 use abs_hil::report::Report;
@@ -83,10 +83,11 @@ fn fine_reference(b: &IdealBraking<'_>, cfg: &Config, v0: f64, x0: f64) -> (f64,
     let dt = 1e-5;
     let v_end = cfg.plant.standstill_speed_mps;
     let (mut v, mut x, mut t) = (v0, x0, 0.0);
+    let mut freed = Freed::default();
     loop {
-        let a1 = b.decel_mps2(x, v);
+        let a1 = b.decel_mps2(x, v, &mut freed);
         let (vm, xm) = (v - 0.5 * dt * a1, x + 0.5 * dt * v);
-        let am = b.decel_mps2(xm, vm);
+        let am = b.decel_mps2(xm, vm, &mut freed);
         let (v_next, x_next) = (v - dt * am, x + dt * vm);
         if v_next <= v_end {
             // The last step, cut where the speed reaches standstill.

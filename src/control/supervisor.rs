@@ -21,7 +21,7 @@ pub struct SupervisorParams {
 
 impl Default for SupervisorParams {
     fn default() -> Self {
-        Self { max_decel_mps2: 12.0, pedal_deadband: 0.02 }
+        Self { max_decel_mps2: 16.0, pedal_deadband: 0.02 }
     }
 }
 

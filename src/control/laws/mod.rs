@@ -112,6 +112,11 @@ pub struct AbsParams {
     pub stable_slope: f64,
     /// Slip above which ABS mode is entered whatever the friction slope.
     pub entry_slip_hard: f64,
+    /// Lead of the slip `smc` acts on: it sees the slip this far ahead,
+    /// `kappa + slip_lead_s dkappa/dt`, which makes up for the ECB coil's
+    /// lag and the current loop (see `smc::lead_slip`). Zero: the present
+    /// slip, as in the paper.
+    pub slip_lead_s: f64,
     /// Calibration of `bang-bang`.
     pub bang_bang: bang_bang::BangBangParams,
     /// Calibration of `rule-based`.
@@ -134,6 +139,7 @@ impl Default for AbsParams {
             min_speed_mps: 1.5,
             stable_slope: 0.5,
             entry_slip_hard: 0.25,
+            slip_lead_s: 0.02,
             bang_bang: bang_bang::BangBangParams::default(),
             rule_based: rule_based::RuleBasedParams::default(),
             smc_paper: smc_paper::SmcPaperParams::default(),

@@ -53,10 +53,42 @@ pub fn eq13_torque_nm(i: &WheelState, f: Friction, eta_per_s: f64, switching: f6
         + eta_per_s * i.inertia_kgm2 / i.radius_m * vx * switching
 }
 
+/// The slip `lead_s` ahead: `kappa + lead_s dkappa/dt`, with
+/// `dkappa/dt = (-R dw/dt - (1 - kappa) a) / Vx` from the filtered wheel
+/// acceleration and the deceleration `a` the friction estimate gives
+/// (`sum_j mu_j Fz_j / M`), so that a wheel held at constant slip has none.
+///
+/// Eq. (13) treats the torque as the input; on this plant it reaches the
+/// wheel through the coil's L/R lag and a current loop, some 20-30 ms. A
+/// wheel running into lock on ice gains 0.3 in slip in that time: seen at
+/// the present slip, the release comes too late. The lead is a first-order
+/// prediction over that lag (the sliding surface becomes
+/// `kappa_th - kappa - lead dkappa/dt`, which also damps the slip loop).
+///
+/// Below [`LEAD_FULL_SPEED_MPS`] the lead fades out, to none at half that
+/// speed: the tone wheels' edges grow sparse (one every 10 ms per wheel at
+/// 5 m/s, 20 ms at 2.5 m/s) and the differentiated speed is mostly their
+/// quantisation.
+pub fn lead_slip(i: &WheelState, lead_s: f64) -> f64 {
+    let fade = (2.0 * i.speed_mps / LEAD_FULL_SPEED_MPS - 1.0).clamp(0.0, 1.0);
+    let lead_s = lead_s * fade;
+    if lead_s <= 0.0 {
+        return i.slip;
+    }
+    let vx = i.speed_mps.max(1.0);
+    let decel = i.total_tire_force_n / i.mass_kg.max(1.0);
+    let rate = (-i.radius_m * i.wheel_accel_radps2 - (1.0 - i.slip) * decel) / vx;
+    i.slip + lead_s * rate
+}
+
+/// Speed above which [`lead_slip`] leads by the full `slip_lead_s`.
+pub const LEAD_FULL_SPEED_MPS: f64 = 5.0;
+
 /// Eq. (13): the brake torque that makes the slip reach and stay on the
-/// sliding surface. Not clamped (the caller limits it to 0..driver).
+/// sliding surface, on the slip `slip_lead_s` ahead ([`lead_slip`]). Not
+/// clamped (the caller limits it to 0..driver).
 pub fn smc_torque(p: &AbsParams, i: &WheelState) -> f64 {
-    let s = p.target_slip - i.slip;
+    let s = p.target_slip - lead_slip(i, p.slip_lead_s);
     let f = Friction { mu: i.mu, total_force_n: i.total_tire_force_n };
     eq13_torque_nm(i, f, p.eta, sat(s / p.phi))
 }
@@ -223,7 +255,10 @@ impl TorqueState for Eq13 {
             return w.slip > p.entry_slip && nm < unlimited_nm;
         }
         let unstable = w.friction_slope.is_some_and(|s| s < p.stable_slope);
-        let slipping = w.slip > p.entry_slip_hard || (w.slip > p.entry_slip && unstable);
+        // A wheel running into lock is seen ahead by the lead, but a slip
+        // that is still small never enters on the prediction alone.
+        let ahead = lead_slip(w, p.slip_lead_s).max(w.slip);
+        let slipping = w.slip > p.entry_slip && (ahead > p.entry_slip_hard || unstable);
         slipping && nm < unlimited_nm
     }
 }
@@ -261,7 +296,8 @@ mod tests {
 
     #[test]
     fn eq13_brakes_harder_below_target_and_softer_above() {
-        let p = AbsParams::default();
+        // Eq. (13) on the present slip (no lead).
+        let p = AbsParams { slip_lead_s: 0.0, ..AbsParams::default() };
         let at = |slip| smc_torque(&p, &inputs(slip));
         let on = at(p.target_slip);
         // On the surface the SAT term is zero: only the equivalent torque.
@@ -280,6 +316,27 @@ mod tests {
         let half = inputs(p.target_slip - 0.5 * p.phi);
         let eqh = 0.385 * 0.5 * 7500.0 + 2.8 * half.omega_radps / (20.0 * 2337.0) * 11000.0;
         assert!((smc_torque(&p, &half) - (eqh + 0.5 * full)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_lead_sees_a_wheel_running_into_lock_and_nothing_on_a_steady_one() {
+        let lead = AbsParams::default().slip_lead_s;
+        // Held at constant slip while the truck decelerates at sum F / M:
+        // the wheel slows with it and the slip does not move.
+        let mut w = inputs(0.15);
+        let decel = w.total_tire_force_n / w.mass_kg;
+        w.wheel_accel_radps2 = -(1.0 - w.slip) * decel / w.radius_m;
+        assert!((lead_slip(&w, lead) - 0.15).abs() < 1e-9);
+        // Slowing 300 rad/s^2 faster than that (running into lock): the
+        // slip 20 ms ahead is 0.115 higher, and eq. (13) brakes less.
+        w.wheel_accel_radps2 -= 300.0;
+        let ahead = lead_slip(&w, lead);
+        assert!((ahead - (0.15 + lead * 300.0 * w.radius_m / w.speed_mps)).abs() < 1e-9, "{ahead}");
+        let p = AbsParams::default();
+        assert!(smc_torque(&p, &w) < smc_torque(&AbsParams { slip_lead_s: 0.0, ..p.clone() }, &w));
+        // Near standstill the tone wheels are too sparse to differentiate.
+        w.speed_mps = 2.0;
+        assert_eq!(lead_slip(&w, lead), w.slip);
     }
 
     #[test]
