@@ -71,7 +71,7 @@ impl Report {
         seed: u64,
         wall_time_s: f64,
     ) -> Self {
-        let target = cfg.controller.abs.target_slip;
+        let target = cfg.controller.abs.lowest_target_slip();
         let brake = scenario.pedal.first_application_s().unwrap_or(0.0);
         let s = metrics::score(cfg, &scenario.road, trace, brake, target);
         let samples = &trace.samples;

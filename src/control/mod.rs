@@ -283,8 +283,9 @@ impl Controller {
             };
             let observed = self.observers[i].step(inp.wheel_speed_radps[w], tb, inertia[w], loads[w], r, track, dt_s);
             out.mu_est[w] = observed;
+            let matched_slip = self.observers[i].matched_slip(out.slip[w], dt_s);
             if out.driver_torque_nm[w] > 0.0 && inp.speed_ok[w] {
-                self.slopes[i].update(out.slip[w], self.observers[i].observed, dt_s);
+                self.slopes[i].update(matched_slip, self.observers[i].matched_mu, dt_s);
             } else {
                 self.slopes[i].reset();
             }

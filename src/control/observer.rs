@@ -34,6 +34,28 @@ pub struct FrictionObserver {
     pub mu: f64,
     /// The last observation before the estimate's filter.
     pub observed: f64,
+    /// The brake torque and the slip through the same two first-order
+    /// filters as the wheel acceleration (see [`Self::matched`]).
+    lagged: [Lag2; 2],
+    /// The friction of the torque balance with every term equally delayed.
+    pub matched_mu: f64,
+}
+
+/// Two cascaded first-order filters of time constant [`OBSERVER_TAU_S`]:
+/// the delay the wheel acceleration has (filtered speed, then filtered
+/// derivative).
+#[derive(Debug, Clone, Copy, Default)]
+struct Lag2 {
+    x: Option<[f64; 2]>,
+}
+
+impl Lag2 {
+    fn step(&mut self, u: f64, k: f64) -> f64 {
+        let [a, b] = self.x.get_or_insert([u, u]);
+        *a += k * (u - *a);
+        *b += k * (*a - *b);
+        *b
+    }
 }
 
 /// Filter time constant of the observer's wheel speed and its derivative.
@@ -46,6 +68,14 @@ pub const MU_TAU_S: f64 = 0.1;
 pub const MU_TAU_FALL_S: f64 = 0.025;
 
 impl FrictionObserver {
+    /// `slip` through the same delay as [`Self::matched_mu`]'s terms: pairs
+    /// of (matched slip, matched friction) have no lag between them, so a
+    /// slope fitted through them is not bent by the slip loop's motion.
+    pub fn matched_slip(&mut self, slip: f64, dt_s: f64) -> f64 {
+        let k = dt_s / (OBSERVER_TAU_S + dt_s);
+        self.lagged[1].step(slip, k)
+    }
+
     /// Filtered wheel angular acceleration.
     pub fn omega_dot_radps2(&self) -> f64 {
         self.omega_dot_f
@@ -71,6 +101,9 @@ impl FrictionObserver {
         self.omega_f = Some(now);
         let raw_dot = (now - prev) / dt_s;
         self.omega_dot_f += k * (raw_dot - self.omega_dot_f);
+        let load_arm = normal_load_n.max(1.0) * radius_m;
+        let tb_lagged = self.lagged[0].step(brake_torque_nm, k);
+        self.matched_mu = ((tb_lagged + inertia_kgm2 * self.omega_dot_f) / load_arm).clamp(0.0, 2.0);
         if track == Track::Hold {
             return self.mu;
         }

@@ -10,6 +10,7 @@ pub mod bang_bang;
 pub mod none;
 pub mod rule_based;
 pub mod smc;
+pub mod smc_adaptive;
 pub mod smc_paper;
 pub mod smc_sign;
 
@@ -18,7 +19,7 @@ use serde::{Deserialize, Serialize};
 
 /// Each law's own calibration ranges (`RANGES` in its file), which the
 /// configuration checks at load.
-pub const PARAM_RANGES: &[&[Range]] = &[bang_bang::RANGES, rule_based::RANGES, smc_paper::RANGES];
+pub const PARAM_RANGES: &[&[Range]] = &[bang_bang::RANGES, rule_based::RANGES, smc_paper::RANGES, smc_adaptive::RANGES];
 
 /// Which slip law runs (the `--controller` values).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, clap::ValueEnum)]
@@ -38,6 +39,8 @@ pub enum ControllerKind {
     SmcSign,
     /// Eq. (13) as published: fixed alpha, its own eta and phi.
     SmcPaper,
+    /// `smc` with a slip target that seeks each wheel's friction peak.
+    SmcAdaptive,
 }
 
 impl ControllerKind {
@@ -50,6 +53,7 @@ impl ControllerKind {
             Self::RuleBased => "rule-based",
             Self::SmcSign => "smc-sign",
             Self::SmcPaper => "smc-paper",
+            Self::SmcAdaptive => "smc-adaptive",
         }
     }
 
@@ -62,6 +66,7 @@ impl ControllerKind {
             Self::RuleBased => Box::new(rule_based::RuleBased::default()),
             Self::SmcSign => Box::new(smc_sign::law()),
             Self::SmcPaper => Box::new(smc_paper::law()),
+            Self::SmcAdaptive => Box::new(smc_adaptive::law()),
         }
     }
 }
@@ -123,6 +128,8 @@ pub struct AbsParams {
     pub rule_based: rule_based::RuleBasedParams,
     /// Calibration of `smc-paper`.
     pub smc_paper: smc_paper::SmcPaperParams,
+    /// Calibration of `smc-adaptive`.
+    pub smc_adaptive: smc_adaptive::SmcAdaptiveParams,
 }
 
 impl Default for AbsParams {
@@ -143,6 +150,20 @@ impl Default for AbsParams {
             bang_bang: bang_bang::BangBangParams::default(),
             rule_based: rule_based::RuleBasedParams::default(),
             smc_paper: smc_paper::SmcPaperParams::default(),
+            smc_adaptive: smc_adaptive::SmcAdaptiveParams::default(),
+        }
+    }
+}
+
+impl AbsParams {
+    /// The lowest slip target the law holds a wheel at on purpose: the
+    /// fixed `target_slip`, or `smc-adaptive`'s lower bound. The score's
+    /// release rule (a brake let go with the slip below half the target)
+    /// and slip error take it as the target.
+    pub fn lowest_target_slip(&self) -> f64 {
+        match self.kind {
+            ControllerKind::SmcAdaptive => self.target_slip.min(self.smc_adaptive.min_target),
+            _ => self.target_slip,
         }
     }
 }

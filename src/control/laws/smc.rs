@@ -88,7 +88,12 @@ pub const LEAD_FULL_SPEED_MPS: f64 = 5.0;
 /// sliding surface, on the slip `slip_lead_s` ahead ([`lead_slip`]). Not
 /// clamped (the caller limits it to 0..driver).
 pub fn smc_torque(p: &AbsParams, i: &WheelState) -> f64 {
-    let s = p.target_slip - lead_slip(i, p.slip_lead_s);
+    smc_torque_to(p, i, p.target_slip)
+}
+
+/// [`smc_torque`] toward the slip target `target_slip` (`smc-adaptive`'s own).
+pub fn smc_torque_to(p: &AbsParams, i: &WheelState, target_slip: f64) -> f64 {
+    let s = target_slip - lead_slip(i, p.slip_lead_s);
     let f = Friction { mu: i.mu, total_force_n: i.total_tire_force_n };
     eq13_torque_nm(i, f, p.eta, sat(s / p.phi))
 }
