@@ -65,18 +65,22 @@ pub struct Rings<S> {
     pub snapshots: Consumer<S>,
 }
 
-struct Senders<S> {
-    lateness: Producer<u32>,
+/// The tick's ends of one node's rings (the loop itself holds the
+/// lateness ring's).
+#[derive(Debug)]
+pub struct Senders<S> {
     latency: Producer<u32>,
     snapshots: Producer<S>,
 }
 
-fn rings<S>() -> (Senders<S>, Rings<S>) {
+/// One node's rings: the loop's lateness end, the tick's ends and the
+/// monitor's.
+pub fn rings<S>() -> (Producer<u32>, Senders<S>, Rings<S>) {
     // Sized for several seconds of a stalled reader at 1 kHz.
     let (lt, lr) = RingBuffer::new(16_384);
     let (at, ar) = RingBuffer::new(16_384);
     let (st, sr) = RingBuffer::new(256);
-    (Senders { lateness: lt, latency: at, snapshots: st }, Rings { lateness: lr, latency: ar, snapshots: sr })
+    (lt, Senders { latency: at, snapshots: st }, Rings { lateness: lr, latency: ar, snapshots: sr })
 }
 
 /// What a node thread returns: the loop's counts, the node and its bus.
@@ -111,7 +115,7 @@ pub fn spawn<N: RtNode, B: CanBus + Send + 'static>(
     opts: RtOptions,
     stop: Arc<AtomicBool>,
 ) -> std::io::Result<Spawned<N, B, N::Snapshot>> {
-    let (mut tx, rings) = rings::<N::Snapshot>();
+    let (mut lateness, mut tx, rings) = rings::<N::Snapshot>();
     let done = Arc::new(AtomicBool::new(false));
     let done_t = done.clone();
     let thread = std::thread::Builder::new().name(name.into()).spawn(move || {
@@ -119,32 +123,9 @@ pub fn spawn<N: RtNode, B: CanBus + Send + 'static>(
         let period = Tick::period_of_rate(opts.rate_hz);
         let mut out = Outbox::default();
         let never = AtomicBool::new(false);
-        let lp = rt::run_loop(&opts, &never, &mut tx.lateness, |k| {
-            let now = Tick::new(k, period);
-            for _ in 0..MAX_RX_PER_TICK {
-                match bus.try_recv() {
-                    Ok(Some(rx)) => node.on_frame(&rx, now),
-                    _ => break,
-                }
-            }
-            let flow = if stop.load(Ordering::Relaxed) {
-                node.shutdown(&mut out);
-                Flow::Stop
-            } else {
-                node.tick(now, &mut out)
-            };
-            for f in out.iter() {
-                // The bus counts what it could not send.
-                let _ = bus.send(f);
-            }
-            if let Some(ts) = node.take_answered_timestamp() {
-                let lat = wall_clock().saturating_sub(ts).as_nanos().min(u128::from(u32::MAX)) as u32;
-                let _ = tx.latency.push(lat);
-            }
-            if k % SNAPSHOT_EVERY == 0 {
-                let _ = tx.snapshots.push(node.snapshot(now, bus.counters()));
-            }
-            flow
+        let lp = rt::run_loop(&opts, &never, &mut lateness, |k| {
+            let stopping = stop.load(Ordering::Relaxed);
+            run_tick(&mut node, &mut bus, &mut out, &mut tx, Tick::new(k, period), stopping)
         });
         report.cycles = lp.cycles;
         report.missed_deadlines = lp.missed_deadlines;
@@ -153,6 +134,46 @@ pub fn spawn<N: RtNode, B: CanBus + Send + 'static>(
         Finished { report, node, bus }
     })?;
     Ok(Spawned { thread, rings, done })
+}
+
+/// One tick of a node on its real-time thread, as [`spawn`]'s loop runs it
+/// (public so that tests can drive it without the sleep): drains the bus
+/// into the node, ticks it (or, when `stopping`, takes its final frames),
+/// sends its outbox and pushes the latency sample and, every
+/// [`SNAPSHOT_EVERY`] ticks, a snapshot to the monitor's rings. Nothing
+/// here allocates, locks or formats.
+pub fn run_tick<N: RtNode, B: CanBus>(
+    node: &mut N,
+    bus: &mut B,
+    out: &mut Outbox,
+    tx: &mut Senders<N::Snapshot>,
+    now: Tick,
+    stopping: bool,
+) -> Flow {
+    for _ in 0..MAX_RX_PER_TICK {
+        match bus.try_recv() {
+            Ok(Some(rx)) => node.on_frame(&rx, now),
+            _ => break,
+        }
+    }
+    let flow = if stopping {
+        node.shutdown(out);
+        Flow::Stop
+    } else {
+        node.tick(now, out)
+    };
+    for f in out.iter() {
+        // The bus counts what it could not send.
+        let _ = bus.send(f);
+    }
+    if let Some(ts) = node.take_answered_timestamp() {
+        let lat = wall_clock().saturating_sub(ts).as_nanos().min(u128::from(u32::MAX)) as u32;
+        let _ = tx.latency.push(lat);
+    }
+    if now.index.is_multiple_of(SNAPSHOT_EVERY) {
+        let _ = tx.snapshots.push(node.snapshot(now, bus.counters()));
+    }
+    flow
 }
 
 /// The histograms the monitor collected.
