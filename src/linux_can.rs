@@ -9,13 +9,15 @@
 //!   of times without sleeping, then the frame is dropped and counted;
 //! - an interface that goes down (or away) is survived: the socket is closed
 //!   and reopened with exponential backoff, and the events are counted for
-//!   the caller to report. Nothing here allocates or formats after `open`.
+//!   the caller to report. Nothing here allocates or formats after `open`:
+//!   the receive filter is kept as `setsockopt` bytes, and a failed reopen
+//!   is an OS error code (tests/alloc.rs and tests/vcan.rs count it).
 
 use crate::bus::{CanBus, Received};
 use crate::can::CanFrame;
 use crate::stats::SocketStats;
 use embedded_can::Frame as _;
-use socketcan::{CanFilter, CanSocket, Socket, SocketOptions};
+use socketcan::{CanAddr, CanSocket, Socket, SocketOptions};
 use std::io;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -56,8 +58,12 @@ const BACKOFF_MAX: Duration = Duration::from_secs(2);
 #[derive(Debug)]
 pub struct SocketCanBus {
     iface: String,
-    filters: Vec<CanFilter>,
+    /// The receive filter, ready for `setsockopt` ([`filter_bytes`]).
+    filter: Vec<u8>,
     sock: Option<CanSocket>,
+    /// Reopen attempts so far (each one a `socket`, `bind` and options).
+    attempts: u64,
+    backoff_min: Duration,
     /// The open socket has carried a frame (so losing it is a link-down
     /// event, not another failed reopen while the link stays down).
     worked: bool,
@@ -82,16 +88,27 @@ pub fn open_error(iface: &str, source: io::Error) -> SocketCanError {
     SocketCanError::Open { iface: iface.into(), source, hint }
 }
 
-fn open_socket(iface: &str, filters: &[CanFilter]) -> Result<CanSocket, SocketCanError> {
-    let sock = CanSocket::open(iface).map_err(|source| open_error(iface, source))?;
-    let opt =
-        |what, r: io::Result<()>| r.map_err(|source| SocketCanError::Option { iface: iface.into(), what, source });
+/// The receive filter as `setsockopt(CAN_RAW_FILTER)` takes it: each
+/// `struct can_filter` (identifier, mask) in native byte order. Built once at
+/// open, so that a reopen sets it without allocating (the socketcan crate's
+/// `set_filters` collects a `Vec` on every call). No identifiers: one filter
+/// that accepts every frame.
+fn filter_bytes(ids: &[u32]) -> Vec<u8> {
+    let pairs: Vec<(u32, u32)> =
+        if ids.is_empty() { vec![(0, 0)] } else { ids.iter().map(|id| (*id, 0x7FF)).collect() };
+    pairs.iter().flat_map(|(id, mask)| id.to_ne_bytes().into_iter().chain(mask.to_ne_bytes())).collect()
+}
+
+/// Opens and sets up a socket on `iface`: the interface index is looked up
+/// by name each time (an interface that went away may come back with
+/// another index), on the stack, so neither this nor any of its errors
+/// allocates (each is an OS error code). A failed option says which
+/// (`Some`); a failed `socket` or `bind`, `None`.
+fn open_socket(iface: &str, filter: &[u8]) -> Result<CanSocket, (Option<&'static str>, io::Error)> {
+    let sock = CanAddr::from_iface(iface).and_then(|a| CanSocket::open_addr(&a)).map_err(|e| (None, e))?;
+    let opt = |what, r: io::Result<()>| r.map_err(|e| (Some(what), e));
     opt("non-blocking mode", sock.set_nonblocking(true))?;
-    if filters.is_empty() {
-        opt("receive filter", sock.set_filter_accept_all())?;
-    } else {
-        opt("receive filter", sock.set_filters(filters))?;
-    }
+    opt("receive filter", sock.set_socket_option_bytes(libc::SOL_CAN_RAW, libc::CAN_RAW_FILTER, filter))?;
     opt("error filter", sock.set_error_filter_accept_all())?;
     opt("receive timestamps", sock.set_recv_timestamp(true))?;
     Ok(sock)
@@ -105,17 +122,49 @@ impl SocketCanBus {
     /// Opens `iface`, receiving only the standard identifiers in `ids`
     /// (all frames if empty) plus error frames.
     pub fn open(iface: &str, ids: &[u32]) -> Result<Self, SocketCanError> {
-        let filters: Vec<CanFilter> = ids.iter().map(|id| CanFilter::new(*id, 0x7FF)).collect();
-        let sock = open_socket(iface, &filters)?;
-        Ok(Self {
+        let mut bus = Self::down(iface, ids);
+        let sock = open_socket(iface, &bus.filter).map_err(|(what, source)| match what {
+            None => open_error(iface, source),
+            Some(what) => SocketCanError::Option { iface: iface.into(), what, source },
+        })?;
+        bus.sock = Some(sock);
+        bus.worked = true;
+        bus.retry_at = None;
+        bus.stats.up = true;
+        Ok(bus)
+    }
+
+    /// An endpoint on `iface` (receiving as [`Self::open`]) whose link is
+    /// down from the start: it opens the socket on a later send or receive,
+    /// once the backoff has passed and the interface can be opened.
+    pub fn down(iface: &str, ids: &[u32]) -> Self {
+        Self {
             iface: iface.into(),
-            filters,
-            sock: Some(sock),
-            worked: true,
+            filter: filter_bytes(ids),
+            sock: None,
+            attempts: 0,
+            backoff_min: BACKOFF_MIN,
+            worked: false,
             backoff: BACKOFF_MIN,
-            retry_at: None,
-            stats: SocketStats { up: true, ..SocketStats::default() },
-        })
+            retry_at: Some(Instant::now() + BACKOFF_MIN),
+            stats: SocketStats::default(),
+        }
+    }
+
+    /// Sets the first wait before a reopen (it doubles, up to two seconds,
+    /// while the link stays down). Zero retries on every send and receive.
+    pub fn set_backoff(&mut self, first: Duration) {
+        self.backoff_min = first.min(BACKOFF_MAX);
+        self.backoff = self.backoff_min;
+        if first.is_zero() {
+            self.retry_at = None;
+        }
+    }
+
+    /// How many times the socket was reopened, or tried to be, after a
+    /// link-down.
+    pub fn reopen_attempts(&self) -> u64 {
+        self.attempts
     }
 
     /// The interface name.
@@ -144,7 +193,8 @@ impl SocketCanBus {
         if self.retry_at.is_some_and(|t| Instant::now() < t) {
             return;
         }
-        match open_socket(&self.iface, &self.filters) {
+        self.attempts += 1;
+        match open_socket(&self.iface, &self.filter) {
             Ok(s) => {
                 // Counted as a reopen once it carries a frame (see `worked`).
                 self.sock = Some(s);
@@ -162,7 +212,7 @@ impl SocketCanBus {
     fn note_worked(&mut self) {
         if !self.worked {
             self.worked = true;
-            self.backoff = BACKOFF_MIN;
+            self.backoff = self.backoff_min;
             if self.stats.link_down_events > self.stats.reopens {
                 self.stats.reopens += 1;
             }
@@ -276,15 +326,8 @@ mod tests {
 
     #[test]
     fn error_classes_are_counted_by_bit() {
-        let mut bus = SocketCanBus {
-            iface: "x".into(),
-            filters: Vec::new(),
-            sock: None,
-            worked: false,
-            backoff: BACKOFF_MIN,
-            retry_at: Some(Instant::now() + Duration::from_secs(3600)),
-            stats: SocketStats::default(),
-        };
+        let mut bus = SocketCanBus::down("x", &[]);
+        bus.retry_at = Some(Instant::now() + Duration::from_secs(3600));
         bus.count_error(0x0040 | 0x0020); // bus-off + no-ack
         bus.count_error(0x0004); // controller
         assert_eq!(bus.stats.error_frames, 2);

@@ -11,6 +11,11 @@
 //! test asserts a timing figure. Synchronisation is on what the processes
 //! print, never on sleeps.
 
+#[path = "common/counting_alloc.rs"]
+mod counting_alloc;
+#[path = "common/driven.rs"]
+mod driven;
+
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -602,4 +607,69 @@ fn bench_with_log_writes_a_blf_of_the_whole_bus() {
         .fold(0.0, f64::max);
     println!("bench --log: largest step back in time between consecutive frames {back_us:.0} us");
     let _ = std::fs::remove_file(blf);
+}
+
+// ---- The real-time tick allocates nothing on sockets (issue 11) ----
+
+use abs_hil::hil::nodes::{ControllerRt, PlantRt};
+use abs_hil::hil::open_for;
+use abs_hil::linux_can::SocketCanBus;
+use counting_alloc::{allocations, Counting};
+use driven::{nodes, run, Driven, TICKS, WARM_UP};
+
+#[global_allocator]
+static ALLOC: Counting = Counting;
+
+fn set_link(state: &str) {
+    assert!(Command::new("ip").args(["link", "set", IFACE, state]).status().unwrap().success());
+}
+
+type OnVcan<N> = Driven<N, SocketCanBus>;
+
+/// Both nodes on their own sockets on vcan0, as their processes open them;
+/// with `reopen_at_once`, a lost link is retried on every send and receive.
+fn on_vcan(reopen_at_once: bool) -> (OnVcan<PlantRt>, OnVcan<ControllerRt>) {
+    require_vcan();
+    let (plant, ctrl) = nodes();
+    let open = |node| {
+        let mut bus = open_for(IFACE, node).unwrap();
+        if reopen_at_once {
+            bus.set_backoff(Duration::ZERO);
+        }
+        bus
+    };
+    (Driven::new(plant, open(abs_hil::can::PLANT)), Driven::new(ctrl, open(abs_hil::can::CONTROLLER)))
+}
+
+#[test]
+fn both_nodes_tick_10000_times_over_vcan_without_allocating() {
+    let (mut plant, mut ctrl) = on_vcan(false);
+    run(&mut plant, &mut ctrl, 0..WARM_UP, |_| {});
+    plant.drain();
+    ctrl.drain();
+    let (n, ()) = allocations(|| run(&mut plant, &mut ctrl, WARM_UP..WARM_UP + TICKS, |_| {}));
+    assert_eq!(n, 0, "{n} allocations in {TICKS} ticks of both nodes on {IFACE}");
+    // The frames went through the kernel both ways.
+    let (p, c) = (plant.bus.stats, ctrl.bus.stats);
+    assert!(p.tx >= 3 * TICKS && c.tx >= TICKS && p.rx > 0 && c.rx > 0, "{p:?} {c:?}");
+    assert_eq!(ctrl.node.node.state(), abs_hil::can::codec::NodeState::Running);
+}
+
+#[test]
+fn link_recovery_over_vcan_allocates_nothing() {
+    // Reopen on every tick: each attempt opens, binds and sets up a socket
+    // on the down interface (that succeeds), then finds the link down.
+    let (mut plant, mut ctrl) = on_vcan(true);
+    run(&mut plant, &mut ctrl, 0..WARM_UP, |_| {});
+    set_link("down");
+    let ticks = |from: u64| from..from + TICKS / 2;
+    let (down, ()) = allocations(|| run(&mut plant, &mut ctrl, ticks(WARM_UP), |_| {}));
+    let attempts = plant.bus.reopen_attempts();
+    set_link("up");
+    let (up, ()) = allocations(|| run(&mut plant, &mut ctrl, ticks(WARM_UP + TICKS / 2), |_| {}));
+    assert_eq!((down, up), (0, 0), "allocations while down, and after the link came back");
+    let (p, c) = (plant.bus.stats, ctrl.bus.stats);
+    assert!(attempts >= TICKS / 2, "only {attempts} reopen attempts while down");
+    assert!(p.up && c.up && p.link_down_events >= 1 && p.reopens >= 1, "{p:?}");
+    assert!(c.link_down_events >= 1 && c.reopens >= 1, "{c:?}");
 }
