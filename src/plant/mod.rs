@@ -194,6 +194,10 @@ impl Plant {
         let r = v.wheel_radius_m;
         let full = self.ecb.full_current_a();
         let coil_decay = (-h * self.ecb.coil_resistance_ohm / self.ecb.coil_inductance_h).exp();
+        // The surface under each wheel in the last substep that moved: its
+        // peak friction (a log and an exp, not physics of the substep) is
+        // worked out once per step, after the substeps.
+        let mut last_tire = [None; 4];
         for _ in 0..n {
             let t = &mut self.truth;
             if t.stopped {
@@ -208,7 +212,7 @@ impl Plant {
             // dynamics neglected: quasi-static).
             t.normal_load_n = v.normal_loads_n(t.accel_mps2);
             let mut total_force = 0.0;
-            for w in Wheel::ALL {
+            for (i, w) in Wheel::ALL.into_iter().enumerate() {
                 // Coil: exact solution of L di/dt = V d - R i over the substep;
                 // the driver's flyback diode keeps i >= 0.
                 let target = inputs.duty[w].clamp(0.0, 1.0) * full;
@@ -224,7 +228,7 @@ impl Plant {
                 t.omega_radps[w] = (omega + omega_dot * h).max(0.0);
                 t.brake_torque_nm[w] = torque;
                 t.tire_force_n[w] = force;
-                t.peak_mu[w] = tire.peak_mu();
+                last_tire[i] = Some(tire);
                 total_force += force;
             }
             let accel = -(total_force + v.resistance_n(t.speed_mps)) / v.mass_kg;
@@ -243,6 +247,11 @@ impl Plant {
             if t.speed_mps <= self.settings.standstill_speed_mps {
                 t.stopped = true;
                 t.accel_mps2 = 0.0;
+            }
+        }
+        for (i, w) in Wheel::ALL.into_iter().enumerate() {
+            if let Some(tire) = last_tire[i] {
+                self.truth.peak_mu[w] = tire.peak_mu();
             }
         }
         self.read_sensors(inputs.pedal)
