@@ -178,8 +178,10 @@ impl Report {
         }
         let _ = writeln!(
             o,
-            "  wall time              {:8.3} s  (real-time factor {:.1}x)",
-            self.wall_time_s, self.real_time_factor
+            "  wall time              {:8.3} s  (real-time factor {:.1}x, {:.1} runs/s)",
+            self.wall_time_s,
+            self.real_time_factor,
+            1.0 / self.wall_time_s.max(1e-9)
         );
         if let Some(h) = &self.hil {
             o.push_str(&h.plant.to_text("plant"));

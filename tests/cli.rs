@@ -55,7 +55,7 @@ fn text_report_shows_wall_time_and_real_time_factor() {
     let o = abs_hil(&["sim"]);
     assert!(o.status.success());
     let text = String::from_utf8(o.stdout).unwrap();
-    assert!(text.contains("real-time factor"), "{text}");
+    assert!(text.contains("real-time factor") && text.contains("runs/s"), "{text}");
     assert!(text.contains("wet-jennite"));
 }
 
