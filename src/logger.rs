@@ -15,6 +15,8 @@
 use crate::linux_can::SocketCanError;
 use crate::linux_can_rx::ListenSocket;
 use crate::log::{asc, blf, candump, csv, mf4, Format, FrameKind, LogError, LogFrame, LogWriter};
+use crate::rt::{self, CpuScope};
+use crate::stats::CpuCost;
 use std::fs::File;
 use std::io::{self, BufReader, BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
@@ -335,7 +337,7 @@ pub fn write_all(path: &Path, channels: Channels, frames: &[LogFrame]) -> Result
 }
 
 /// Counts of a capture.
-#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
 pub struct CaptureReport {
     /// Frames written (error frames included).
     pub frames: u64,
@@ -349,6 +351,8 @@ pub struct CaptureReport {
     pub rcvbuf_bytes: usize,
     /// The files written, in order.
     pub files: Vec<PathBuf>,
+    /// CPU cost of the capture (its thread, and the process).
+    pub cpu: CpuCost,
 }
 
 /// The status of a running capture.
@@ -375,6 +379,7 @@ pub fn capture(
     status_every: Option<Duration>,
     mut status: impl FnMut(&CaptureStatus),
 ) -> Result<CaptureReport, LoggerError> {
+    let (cpu0, started) = (rt::cpu_time(CpuScope::Thread), Instant::now());
     let mut report = CaptureReport { rcvbuf_bytes: sock.rcvbuf_bytes(), ..CaptureReport::default() };
     let mut next_status = Instant::now() + status_every.unwrap_or(Duration::MAX / 4);
     let (mut last_frames, mut last_at) = (0, Instant::now());
@@ -407,6 +412,8 @@ pub fn capture(
     report.dropped = sock.dropped();
     report.malformed = sock.malformed();
     report.files = file.finish()?;
+    let thread = rt::cpu_time(CpuScope::Thread).since(cpu0);
+    report.cpu = CpuCost::of(thread, rt::cpu_time(CpuScope::Process), started.elapsed());
     Ok(report)
 }
 

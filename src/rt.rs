@@ -10,6 +10,7 @@
 //! more whole periods late counts each skipped period, and the schedule
 //! keeps its phase instead of bursting to catch up.
 
+use crate::stats::CpuTime;
 use rtrb::Producer;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -59,6 +60,37 @@ pub struct RtReport {
     pub lateness_dropped: u64,
     /// What could not be set up (priority, affinity, memory lock).
     pub warnings: Vec<String>,
+    /// CPU time the loop's thread used while looping.
+    pub thread_cpu: CpuTime,
+    /// How long it looped.
+    pub wall: std::time::Duration,
+}
+
+/// Whose CPU time [`cpu_time`] reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CpuScope {
+    /// The calling thread (`RUSAGE_THREAD`).
+    Thread,
+    /// The whole process, every thread (`RUSAGE_SELF`).
+    Process,
+}
+
+/// The user and system CPU time used so far by the calling thread or the
+/// process (zero if `getrusage` fails, which it does not for these scopes).
+/// It neither allocates nor locks: it may run on the real-time thread.
+pub fn cpu_time(scope: CpuScope) -> CpuTime {
+    let who = match scope {
+        CpuScope::Thread => libc::RUSAGE_THREAD,
+        CpuScope::Process => libc::RUSAGE_SELF,
+    };
+    // SAFETY: an all-zero rusage is a valid value of this plain C struct.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: `u` is a valid, writable rusage; `who` is a valid scope.
+    if unsafe { libc::getrusage(who, &mut u) } != 0 {
+        return CpuTime::default();
+    }
+    let ns = |t: libc::timeval| t.tv_sec as u64 * 1_000_000_000 + t.tv_usec as u64 * 1_000;
+    CpuTime { user_ns: ns(u.ru_utime), system_ns: ns(u.ru_stime) }
 }
 
 /// CLOCK_MONOTONIC in nanoseconds.
@@ -151,7 +183,8 @@ pub fn run_loop(
 ) -> RtReport {
     let period = opts.period_ns();
     let mut report = RtReport::default();
-    let mut deadline = monotonic_ns() + period;
+    let (cpu0, t0) = (cpu_time(CpuScope::Thread), monotonic_ns());
+    let mut deadline = t0 + period;
     let mut index = 0u64;
     loop {
         sleep_until_ns(deadline);
@@ -170,6 +203,8 @@ pub fn run_loop(
         index += 1;
         deadline += period;
         if flow == Flow::Stop || stop.load(Ordering::Relaxed) {
+            report.thread_cpu = cpu_time(CpuScope::Thread).since(cpu0);
+            report.wall = std::time::Duration::from_nanos(monotonic_ns() - t0);
             return report;
         }
     }

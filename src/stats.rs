@@ -42,6 +42,70 @@ pub struct SocketStats {
     pub up: bool,
 }
 
+/// CPU time used (user and system), as `getrusage` reports it.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct CpuTime {
+    /// In user mode, ns.
+    pub user_ns: u64,
+    /// In the kernel, ns.
+    pub system_ns: u64,
+}
+
+impl CpuTime {
+    /// The time used since `earlier`.
+    pub fn since(&self, earlier: CpuTime) -> CpuTime {
+        CpuTime {
+            user_ns: self.user_ns.saturating_sub(earlier.user_ns),
+            system_ns: self.system_ns.saturating_sub(earlier.system_ns),
+        }
+    }
+}
+
+/// What a run cost the machine: user and system CPU seconds per second of
+/// the run, of the node's own thread (the real-time loop or the capture)
+/// and of its whole process (every thread, since the process started).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct CpuCost {
+    /// The run's wall time, s.
+    pub wall_s: f64,
+    /// The thread's user time per second of run.
+    pub thread_user_s_per_s: f64,
+    /// The thread's system time per second of run.
+    pub thread_system_s_per_s: f64,
+    /// The process's user time per second of run.
+    pub process_user_s_per_s: f64,
+    /// The process's system time per second of run.
+    pub process_system_s_per_s: f64,
+}
+
+impl CpuCost {
+    /// The cost of a run of `wall` in which the thread used `thread` and
+    /// the process `process`.
+    pub fn of(thread: CpuTime, process: CpuTime, wall: std::time::Duration) -> Self {
+        let w = wall.as_secs_f64();
+        let per_s = |ns: u64| if w > 0.0 { ns as f64 * 1e-9 / w } else { 0.0 };
+        CpuCost {
+            wall_s: w,
+            thread_user_s_per_s: per_s(thread.user_ns),
+            thread_system_s_per_s: per_s(thread.system_ns),
+            process_user_s_per_s: per_s(process.user_ns),
+            process_system_s_per_s: per_s(process.system_ns),
+        }
+    }
+
+    /// The summary line's figures, in milliseconds of CPU per second.
+    pub fn to_text(&self) -> String {
+        format!(
+            "thread {:.1} ms/s user + {:.1} ms/s system, process {:.1} + {:.1} ms/s (over {:.2} s)",
+            self.thread_user_s_per_s * 1e3,
+            self.thread_system_s_per_s * 1e3,
+            self.process_user_s_per_s * 1e3,
+            self.process_system_s_per_s * 1e3,
+            self.wall_s
+        )
+    }
+}
+
 /// Percentiles of a distribution, microseconds.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct Percentiles {
@@ -134,6 +198,8 @@ pub struct NodeRunStats {
     /// Plant: duty timeouts (safe state entered).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub duty_timeouts: Option<u64>,
+    /// CPU cost of the run.
+    pub cpu: CpuCost,
     /// Setup warnings (priority, affinity, memory lock).
     pub warnings: Vec<String>,
 }
@@ -175,6 +241,7 @@ impl NodeRunStats {
         if let Some(d) = self.duty_timeouts {
             s += &format!("  faults                {d} duty timeouts\n");
         }
+        s += &format!("  cpu                   {}\n", self.cpu.to_text());
         for w in &self.warnings {
             s += &format!("  warning: {w}\n");
         }

@@ -430,7 +430,13 @@ impl Node {
         self.signal("-INT");
         let (out, err) = self.finish();
         assert!(out.status.success() && !err.contains("panicked"), "abs-hil log: {err}");
-        json(&out)
+        let summary = json(&out);
+        // Its CPU cost (issue 11): user and system time per second of the
+        // capture, of its thread and of the process.
+        for k in ["thread_user_s_per_s", "thread_system_s_per_s", "process_user_s_per_s", "process_system_s_per_s"] {
+            assert!(summary["cpu"][k].as_f64().is_some_and(|v| v >= 0.0), "no cpu.{k}: {summary}");
+        }
+        summary
     }
 }
 

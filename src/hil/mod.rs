@@ -15,9 +15,9 @@ use crate::config::Config;
 use crate::linux_can::{SocketCanBus, SocketCanError};
 use crate::node::{ControllerNode, PlantNode, RxStats};
 use crate::report::{HilSummary, Report};
-use crate::rt::RtOptions;
+use crate::rt::{self, RtOptions};
 use crate::scenario::Scenario;
-use crate::stats::{NodeRunStats, ERROR_CLASSES};
+use crate::stats::{CpuCost, NodeRunStats, ERROR_CLASSES};
 use crate::time::{Tick, PERIOD_1KHZ};
 use crate::trace::{FrameCounts, Trace};
 use nodes::{ControllerRt, PlantRt};
@@ -142,6 +142,7 @@ fn node_stats<N, B: CanBus>(o: &NodeOptions, f: &Finished<N, B>, rx: &RxStats, h
         link_down_events: sock.link_down_events,
         reopens: sock.reopens,
         warnings: f.report.warnings.clone(),
+        cpu: CpuCost::of(f.report.thread_cpu, rt::cpu_time(rt::CpuScope::Process), f.report.wall),
         ..NodeRunStats::default()
     }
 }

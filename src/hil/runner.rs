@@ -130,6 +130,8 @@ pub fn spawn<N: RtNode, B: CanBus + Send + 'static>(
         report.cycles = lp.cycles;
         report.missed_deadlines = lp.missed_deadlines;
         report.lateness_dropped = lp.lateness_dropped;
+        report.thread_cpu = lp.thread_cpu;
+        report.wall = lp.wall;
         done_t.store(true, Ordering::Release);
         Finished { report, node, bus }
     })?;

@@ -190,12 +190,13 @@ impl crate::output::Render for CaptureReport {
     fn text(&self) -> String {
         let files: Vec<String> = self.files.iter().map(|f| f.display().to_string()).collect();
         format!(
-            "frames          {}\nerror frames    {}\ndropped         {}\nreceive buffer  {} KiB\nfiles           {}\n",
+            "frames          {}\nerror frames    {}\ndropped         {}\nreceive buffer  {} KiB\nfiles           {}\ncpu             {}\n",
             self.frames,
             self.error_frames,
             self.dropped,
             self.rcvbuf_bytes / 1024,
-            files.join(" ")
+            files.join(" "),
+            self.cpu.to_text()
         )
     }
 }
