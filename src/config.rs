@@ -82,6 +82,7 @@ pub const RANGES: &[Range] = &[
     Range::closed("ecb.saturation", 0.0, 10.0, ""),
     Range::closed("sensors.tone_wheel_teeth", 1.0, 1000.0, "teeth"),
     Range::closed("sensors.wheel_speed_noise_radps", 0.0, 10.0, "rad/s"),
+    Range::closed("sensors.edge_jitter_s", 0.0, 1e-3, "s"),
     Range::closed("sensors.current_noise_a", 0.0, 10.0, "A"),
     Range::closed("sensors.accel_noise_mps2", 0.0, 10.0, "m/s^2"),
     Range::closed("sensors.accel_bias_mps2", -5.0, 5.0, "m/s^2"),

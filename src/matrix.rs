@@ -54,6 +54,7 @@ impl Modification {
             Self::SensorNoise(f) => {
                 let s = &mut cfg.sensors;
                 s.wheel_speed_noise_radps *= f;
+                s.edge_jitter_s *= f;
                 s.current_noise_a *= f;
                 s.accel_noise_mps2 *= f;
             }

@@ -126,6 +126,7 @@ pub struct Plant {
     road: Road,
     rng: ChaCha8Rng,
     tone: [ToneWheel; 4],
+    edge_jitter: Noise,
     noise_speed: Noise,
     noise_current: Noise,
     noise_accel: Noise,
@@ -166,6 +167,7 @@ impl Plant {
             road,
             rng,
             tone,
+            edge_jitter: Noise::new(sensors.edge_jitter_s),
             noise_speed: Noise::new(sensors.wheel_speed_noise_radps),
             noise_current: Noise::new(sensors.current_noise_a),
             noise_accel: Noise::new(sensors.accel_noise_mps2),
@@ -237,7 +239,7 @@ impl Plant {
             t.speed_mps = (t.speed_mps + accel * h).max(0.0);
             t.time_s += h;
             for (i, w) in Wheel::ALL.into_iter().enumerate() {
-                self.tone[i].advance(t.omega_radps[w], h, t.time_s);
+                self.tone[i].advance(t.omega_radps[w], h, t.time_s, &self.edge_jitter, &mut self.rng);
                 t.slip[w] = if t.speed_mps > 1e-3 {
                     ((t.speed_mps - r * t.omega_radps[w]) / t.speed_mps).clamp(-1.0, 1.0)
                 } else {
@@ -280,7 +282,7 @@ impl Plant {
                 t.brake_torque_nm[w] = self.ecb.torque_nm(omega_radps, t.current_a[w]);
                 t.tire_force_n[w] = 0.0;
                 t.slip[w] = 0.0;
-                self.tone[i].advance(omega_radps, h, t.time_s);
+                self.tone[i].advance(omega_radps, h, t.time_s, &self.edge_jitter, &mut self.rng);
             }
         }
         self.truth.stopped = done;
