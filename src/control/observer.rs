@@ -35,7 +35,7 @@ pub struct FrictionObserver {
     /// The last observation before the estimate's filter.
     pub observed: f64,
     /// The brake torque and the slip through the same two first-order
-    /// filters as the wheel acceleration (see [`Self::matched`]).
+    /// filters as the wheel acceleration (see [`Self::matched_slip`]).
     lagged: [Lag2; 2],
     /// The friction of the torque balance with every term equally delayed.
     pub matched_mu: f64,

@@ -134,7 +134,7 @@ pub struct CompareArgs {
     #[arg(long)]
     pub json: bool,
     /// Also write DIR/compare.md, DIR/compare.json and the overlay plots
-    /// DIR/<case>/{slip_fl,slip_rl,vehicle_speed}.svg.
+    /// `DIR/<case>/{slip_fl,slip_rl,vehicle_speed}.svg`.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Run only the cases k with k % n == i (0 <= i < n) and print that

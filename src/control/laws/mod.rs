@@ -187,7 +187,7 @@ pub struct WheelState {
     /// Normal load Fz_i.
     pub normal_load_n: f64,
     /// Friction coefficient alpha_i min(kappa_i, kappa_th) of this wheel
-    /// (see [`piecewise_mu`]; with an estimated alpha, the observed friction).
+    /// (see [`crate::control::observer::piecewise_mu`]; with an estimated alpha, the observed friction).
     pub mu: f64,
     /// sum_j mu_j Fz_j over all four wheels.
     pub total_tire_force_n: f64,
