@@ -54,26 +54,51 @@ impl Default for Config {
     }
 }
 
-/// [`RANGES`] and the slip laws' own calibration ranges
+/// Every documented range of the configuration: [`VEHICLE_RANGES`], the
+/// plant's [`PLANT_RANGES`], the controller's own model of the vehicle
+/// ([`CONTROLLER_VEHICLE_RANGES`], the same table), [`CONTROLLER_RANGES`]
+/// and the slip laws' own calibration ranges
 /// ([`crate::control::laws::PARAM_RANGES`], declared next to each law).
+/// docs/scenarios.md's "Ranges" table lists them in this order, for a
+/// passenger car or pickup on a HIL bench. Every float not named here must
+/// still be finite.
 pub fn ranges() -> Vec<Range> {
-    RANGES.iter().chain(crate::control::laws::PARAM_RANGES.iter().flat_map(|r| r.iter())).copied().collect()
+    let laws = crate::control::laws::PARAM_RANGES.iter().flat_map(|r| r.iter());
+    [&VEHICLE_RANGES[..], PLANT_RANGES, &CONTROLLER_VEHICLE_RANGES[..], CONTROLLER_RANGES]
+        .into_iter()
+        .flatten()
+        .chain(laws)
+        .copied()
+        .collect()
 }
 
-/// The documented range of every number of the configuration
-/// (docs/scenarios.md, "Ranges"), for a passenger car or pickup on a HIL
-/// bench. Every float not named here must still be finite.
-pub const RANGES: &[Range] = &[
-    Range::closed("vehicle.mass_kg", 500.0, 20_000.0, "kg"),
-    Range::closed("vehicle.wheelbase_m", 1.5, 6.0, "m"),
-    Range::closed("vehicle.cg_height_m", 0.2, 2.0, "m"),
-    Range::closed("vehicle.front_weight_fraction", 0.2, 0.8, ""),
-    Range::closed("vehicle.wheel_radius_m", 0.1, 1.0, "m"),
-    Range::closed("vehicle.front_wheel_inertia_kgm2", 0.1, 50.0, "kg m^2"),
-    Range::closed("vehicle.rear_wheel_inertia_kgm2", 0.1, 50.0, "kg m^2"),
-    Range::closed("vehicle.rolling_resistance", 0.0, 0.1, ""),
-    Range::closed("vehicle.drag_area_m2", 0.0, 10.0, "m^2"),
-    Range::closed("vehicle.air_density_kgpm3", 0.0, 2.0, "kg/m^3"),
+/// The ranges of a `VehicleParams` table under `prefix`: the plant's truth
+/// (`vehicle.`) and the controller's own model (`controller.vehicle.`) are
+/// the same kind of truck, so they share one table.
+macro_rules! vehicle_ranges {
+    ($prefix:literal) => {
+        [
+            Range::closed(concat!($prefix, "mass_kg"), 500.0, 20_000.0, "kg"),
+            Range::closed(concat!($prefix, "wheelbase_m"), 1.5, 6.0, "m"),
+            Range::closed(concat!($prefix, "cg_height_m"), 0.2, 2.0, "m"),
+            Range::closed(concat!($prefix, "front_weight_fraction"), 0.2, 0.8, ""),
+            Range::closed(concat!($prefix, "wheel_radius_m"), 0.1, 1.0, "m"),
+            Range::closed(concat!($prefix, "front_wheel_inertia_kgm2"), 0.1, 50.0, "kg m^2"),
+            Range::closed(concat!($prefix, "rear_wheel_inertia_kgm2"), 0.1, 50.0, "kg m^2"),
+            Range::closed(concat!($prefix, "rolling_resistance"), 0.0, 0.1, ""),
+            Range::closed(concat!($prefix, "drag_area_m2"), 0.0, 10.0, "m^2"),
+            Range::closed(concat!($prefix, "air_density_kgpm3"), 0.0, 2.0, "kg/m^3"),
+        ]
+    };
+}
+
+/// The plant's vehicle (`[vehicle]`).
+pub const VEHICLE_RANGES: [Range; 10] = vehicle_ranges!("vehicle.");
+/// The controller's own model of the vehicle (`[controller.vehicle]`).
+pub const CONTROLLER_VEHICLE_RANGES: [Range; 10] = vehicle_ranges!("controller.vehicle.");
+
+/// The plant's ECB, sensors and integration (`[ecb]`, `[sensors]`, `[plant]`).
+pub const PLANT_RANGES: &[Range] = &[
     Range::closed("ecb.supply_voltage_v", 6.0, 60.0, "V"),
     Range::closed("ecb.coil_resistance_ohm", 0.1, 50.0, "ohm"),
     Range::closed("ecb.coil_inductance_h", 1e-4, 1.0, "H"),
@@ -91,16 +116,10 @@ pub const RANGES: &[Range] = &[
     Range::closed("plant.standstill_speed_mps", 0.01, 2.0, "m/s"),
     Range::closed("plant.duty_timeout_ms", 1.0, 1000.0, "ms"),
     Range::closed("plant.backup_duty_per_pedal", 0.0, 1.0, ""),
-    Range::closed("controller.vehicle.mass_kg", 500.0, 20_000.0, "kg"),
-    Range::closed("controller.vehicle.wheelbase_m", 1.5, 6.0, "m"),
-    Range::closed("controller.vehicle.cg_height_m", 0.2, 2.0, "m"),
-    Range::closed("controller.vehicle.front_weight_fraction", 0.2, 0.8, ""),
-    Range::closed("controller.vehicle.wheel_radius_m", 0.1, 1.0, "m"),
-    Range::closed("controller.vehicle.front_wheel_inertia_kgm2", 0.1, 50.0, "kg m^2"),
-    Range::closed("controller.vehicle.rear_wheel_inertia_kgm2", 0.1, 50.0, "kg m^2"),
-    Range::closed("controller.vehicle.rolling_resistance", 0.0, 0.1, ""),
-    Range::closed("controller.vehicle.drag_area_m2", 0.0, 10.0, "m^2"),
-    Range::closed("controller.vehicle.air_density_kgpm3", 0.0, 2.0, "kg/m^3"),
+];
+
+/// The bus and the controller (`[bus]`, `[controller.*]`).
+pub const CONTROLLER_RANGES: &[Range] = &[
     Range::closed("bus.latency_ms", 0.0, 100.0, "ms"),
     Range::closed("bus.jitter_ms", 0.0, 100.0, "ms"),
     Range::closed("bus.sensor_latency_ms", 0.0, 100.0, "ms"),
@@ -181,7 +200,7 @@ impl Config {
         Ok(cfg)
     }
 
-    /// Checks every number against [`RANGES`] (and every float for being
+    /// Checks every number against [`ranges`] (and every float for being
     /// finite, named there or not) and the torque map's speed range.
     pub fn validate(&self) -> Result<(), Violation> {
         let value = toml::Value::try_from(self).map_err(|e| Violation {
@@ -278,7 +297,7 @@ mod tests {
         }
         // The per-direction bus delays are options, absent from the defaults.
         let optional = |k: &str| k.starts_with("bus.sensor_") || k.starts_with("bus.command_");
-        for r in RANGES.iter().filter(|r| !owned_by_the_laws(r.key) && !optional(r.key)) {
+        for r in ranges().iter().filter(|r| !owned_by_the_laws(r.key) && !optional(r.key)) {
             assert!(entries.iter().any(|e| input::matches(r.key, &e.path)), "range for no key: {}", r.key);
         }
     }
@@ -286,7 +305,7 @@ mod tests {
     #[test]
     fn the_derived_actuator_is_in_range_at_every_corner_of_the_ecb_ranges() {
         let ends = |key: &str| {
-            let r = RANGES.iter().find(|r| r.key == key).unwrap();
+            let r = PLANT_RANGES.iter().find(|r| r.key == key).unwrap();
             let v = |b| match b {
                 input::Bound::Incl(v) | input::Bound::Excl(v) => v,
             };
@@ -329,7 +348,11 @@ mod tests {
             let j = doc[i..].find(&format!("<!-- generated from {name}: end -->")).unwrap() + i;
             doc[i..j].to_string()
         };
-        assert_eq!(block("config::RANGES"), input::ranges_markdown(&ranges()), "docs/scenarios.md, Ranges: regenerate");
+        assert_eq!(
+            block("config::ranges()"),
+            input::ranges_markdown(&ranges()),
+            "docs/scenarios.md, Ranges: regenerate"
+        );
         assert_eq!(
             block("scenario::RANGES"),
             input::ranges_markdown(crate::scenario::RANGES),

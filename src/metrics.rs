@@ -454,7 +454,7 @@ fn adhesion(ideal: &IdealBraking<'_>, braking: &[Sample], dt: f64) -> (Option<f6
     while k < hi {
         let next = (k + K_M_STRIDE).min(hi);
         let (x0, x1) = (braking[k].truth.distance_m, braking[next].truth.distance_m);
-        if ideal.edges.iter().any(|e| *e > x0 && *e <= x1) || k < lo && next >= lo {
+        if ideal.edges.iter().any(|e| *e > x0 && *e <= x1) || (k < lo && next >= lo) {
             for s in &braking[k + 1..=next] {
                 decel_k = at(s, decel_k);
                 add(s, decel_k);

@@ -259,13 +259,22 @@ impl TorqueState for Eq13 {
         if !self.gated_entry {
             return w.slip > p.entry_slip && nm < unlimited_nm;
         }
-        let unstable = w.friction_slope.is_some_and(|s| s < p.stable_slope);
-        // A wheel running into lock is seen ahead by the lead, but a slip
-        // that is still small never enters on the prediction alone.
-        let ahead = lead_slip(w, p.slip_lead_s).max(w.slip);
-        let slipping = w.slip > p.entry_slip && (ahead > p.entry_slip_hard || unstable);
-        slipping && nm < unlimited_nm
+        gated_entry(p, w, nm, unlimited_nm)
     }
+}
+
+/// The ABS-mode entry of `smc` and `smc-adaptive`: the slip above
+/// `entry_slip`, and either the slip [`lead_slip`] ahead above
+/// `entry_slip_hard` or the wheel unstable (its friction slope below
+/// `stable_slope`, or unknown); and the law asking for less than the wheel
+/// would get.
+pub fn gated_entry(p: &AbsParams, w: &WheelState, nm: f64, unlimited_nm: f64) -> bool {
+    let unstable = w.friction_slope.is_some_and(|s| s < p.stable_slope);
+    // A wheel running into lock is seen ahead by the lead, but a slip
+    // that is still small never enters on the prediction alone.
+    let ahead = lead_slip(w, p.slip_lead_s).max(w.slip);
+    let slipping = w.slip > p.entry_slip && (ahead > p.entry_slip_hard || unstable);
+    slipping && nm < unlimited_nm
 }
 
 /// An eq. (13) law inside the ABS-mode detection: `smc` (the default, with

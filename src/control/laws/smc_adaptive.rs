@@ -30,7 +30,7 @@
 //! the two peaks. The target bounds keep a wrong estimate from releasing a
 //! wheel (the lower bound) or locking it (the upper).
 
-use super::smc::{smc_torque_to, Eq13, Moded, TorqueState};
+use super::smc::{gated_entry, smc_torque_to, Moded, TorqueState};
 use super::{AbsParams, WheelState};
 use crate::input::Range;
 use serde::{Deserialize, Serialize};
@@ -109,7 +109,7 @@ impl TorqueState for Adaptive {
     }
 
     fn entry(&self, p: &AbsParams, w: &WheelState, nm: f64, unlimited_nm: f64) -> bool {
-        Eq13::default().entry(p, w, nm, unlimited_nm)
+        gated_entry(p, w, nm, unlimited_nm)
     }
 }
 
