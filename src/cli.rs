@@ -186,15 +186,28 @@ pub struct RtArgs {
     /// Pin the loop thread to this CPU (bench: the plant takes the next one).
     #[arg(long)]
     pub cpu: Option<usize>,
-    /// Lock all memory (mlockall) before looping.
+    /// Lock all memory (mlockall) and pre-fault the loop's stack before
+    /// looping.
     #[arg(long)]
     pub mlock: bool,
+    /// Hold the CPUs' wake-up latency at most this many microseconds while
+    /// looping (a PM QoS request on /dev/cpu_dma_latency, 0..=100000; needs
+    /// root). cyclictest asks for 0 by default; without it an idle CPU may
+    /// sit in a deep state and wake the loop late (docs/PERFORMANCE.md).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(0..=100_000))]
+    pub cpu_dma_latency_us: Option<u32>,
 }
 
 impl RtArgs {
     /// The loop options.
     pub fn options(&self) -> RtOptions {
-        RtOptions { rate_hz: self.rate_hz, rt_priority: self.rt_priority, cpu: self.cpu, lock_memory: self.mlock }
+        RtOptions {
+            rate_hz: self.rate_hz,
+            rt_priority: self.rt_priority,
+            cpu: self.cpu,
+            lock_memory: self.mlock,
+            cpu_dma_latency_us: self.cpu_dma_latency_us,
+        }
     }
 }
 

@@ -127,6 +127,10 @@ enum Command {
         output: OutputArgs,
         #[command(flatten)]
         rt: RtArgs,
+        /// What each tick does: `full` (both nodes and their frames) or
+        /// `empty` (only the loop machinery, to compare with cyclictest).
+        #[arg(long, value_enum, default_value_t = hil::rt_bench::TickWork::Full)]
+        work: hil::rt_bench::TickWork,
     },
     #[command(flatten)]
     League(abs_hil::league::LeagueCommand),
@@ -219,9 +223,10 @@ fn run(command: Command) -> Result<(), Error> {
             Ok(())
         }
         Command::Results { config, seed } => Ok(output::print(&results::table(&config.load()?, seed)?)?),
-        Command::RtBench { seconds, scenario, output, rt } => {
+        Command::RtBench { seconds, scenario, output, rt, work } => {
             let sc = scenario.load()?;
-            let r = hil::run_inprocess_rt(&Config::default(), &sc, rt.options(), seconds).map_err(RunError::Thread)?;
+            let r = hil::run_inprocess_rt(&Config::default(), &sc, rt.options(), seconds, work)
+                .map_err(RunError::Thread)?;
             Ok(output::print(&output.format().render(&r))?)
         }
         Command::League(league) => Ok(league.run()?),

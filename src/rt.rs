@@ -23,13 +23,18 @@ pub struct RtOptions {
     pub rt_priority: Option<i32>,
     /// Pin the thread to this CPU, if asked for.
     pub cpu: Option<usize>,
-    /// mlockall(MCL_CURRENT | MCL_FUTURE) before looping.
+    /// mlockall(MCL_CURRENT | MCL_FUTURE) before looping, and pre-fault
+    /// the thread's stack.
     pub lock_memory: bool,
+    /// Hold a PM QoS request on `/dev/cpu_dma_latency` at this many
+    /// microseconds while the loop runs (cyclictest does this, at 0, by
+    /// default): the CPUs then stay out of idle states slower to leave.
+    pub cpu_dma_latency_us: Option<u32>,
 }
 
 impl Default for RtOptions {
     fn default() -> Self {
-        Self { rate_hz: 1000, rt_priority: None, cpu: None, lock_memory: false }
+        Self { rate_hz: 1000, rt_priority: None, cpu: None, lock_memory: false, cpu_dma_latency_us: None }
     }
 }
 
@@ -119,10 +124,25 @@ pub fn sleep_until_ns(deadline_ns: u64) {
     }
 }
 
-/// Applies affinity, priority and memory locking to the calling thread;
-/// returns a warning for each that failed (the loop then runs without it).
-pub fn setup_thread(opts: &RtOptions) -> Vec<String> {
-    let mut warnings = Vec::new();
+/// What [`setup_thread`] set up: its warnings, and the PM QoS request it
+/// holds (released when this is dropped, so keep it for the loop's life).
+#[derive(Debug, Default)]
+pub struct ThreadSetup {
+    /// What could not be set up; the loop runs without it.
+    pub warnings: Vec<String>,
+    /// The open `/dev/cpu_dma_latency`: the request lasts while it is open.
+    _dma_latency: Option<std::fs::File>,
+}
+
+/// Applies affinity, priority, memory locking and the CPU wake-up latency
+/// request to the calling thread. Each that fails leaves a warning (the
+/// loop then runs without it). With `cpu`, every other thread of the
+/// process that is not itself pinned to one CPU is moved off that CPU, so
+/// that the monitor, the tokio runtime and the readers never preempt the
+/// loop there; threads they start later inherit that placement.
+pub fn setup_thread(opts: &RtOptions) -> ThreadSetup {
+    let mut setup = ThreadSetup::default();
+    let warnings = &mut setup.warnings;
     // Timer slack of 1 ns (the default is 50 us for SCHED_OTHER threads),
     // as cyclictest does: wake-ups are not batched late.
     // SAFETY: PR_SET_TIMERSLACK takes one integer argument; it only affects this thread.
@@ -145,6 +165,8 @@ pub fn setup_thread(opts: &RtOptions) -> Vec<String> {
                 "--cpu {cpu}: sched_setaffinity failed ({}); running on any CPU",
                 std::io::Error::last_os_error()
             ));
+        } else if let Err(w) = keep_other_threads_off(cpu) {
+            warnings.push(w);
         }
     }
     if let Some(prio) = opts.rt_priority {
@@ -168,8 +190,77 @@ pub fn setup_thread(opts: &RtOptions) -> Vec<String> {
                 std::io::Error::last_os_error()
             ));
         }
+        prefault_stack();
     }
-    warnings
+    if let Some(us) = opts.cpu_dma_latency_us {
+        match hold_cpu_dma_latency(us) {
+            Ok(file) => setup._dma_latency = Some(file),
+            Err(e) => setup.warnings.push(format!(
+                "--cpu-dma-latency-us {us}: /dev/cpu_dma_latency not writable ({e}); CPUs may sleep in deep idle states"
+            )),
+        }
+    }
+    setup
+}
+
+/// How much of the stack [`prefault_stack`] touches.
+const STACK_PREFAULT_BYTES: usize = 256 * 1024;
+
+/// Writes the next [`STACK_PREFAULT_BYTES`] of the stack once, so that
+/// (with mlockall) the loop's deeper calls never page-fault.
+#[inline(never)]
+fn prefault_stack() {
+    let mut page = [0u8; STACK_PREFAULT_BYTES];
+    // black_box: the writes are not optimised away.
+    std::hint::black_box(&mut page);
+}
+
+/// Opens `/dev/cpu_dma_latency` and writes the request (a native-endian
+/// i32 of microseconds); the kernel keeps it while the file stays open.
+fn hold_cpu_dma_latency(us: u32) -> std::io::Result<std::fs::File> {
+    use std::io::Write;
+    let mut f = std::fs::OpenOptions::new().write(true).open("/dev/cpu_dma_latency")?;
+    let value = i32::try_from(us).unwrap_or(i32::MAX);
+    f.write_all(&value.to_ne_bytes())?;
+    Ok(f)
+}
+
+/// Moves every other thread of the process that may run on more than one
+/// CPU off `cpu` (the real-time threads, pinned to one CPU each, stay).
+fn keep_other_threads_off(cpu: usize) -> Result<(), String> {
+    let size = std::mem::size_of::<libc::cpu_set_t>();
+    // SAFETY: cpu_set_t is plain data; sched_getaffinity fills it for the process's CPUs.
+    let mut all: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    // SAFETY: `all` is a valid, writable cpu_set_t of `size` bytes; pid 1 is init,
+    // whose mask is every CPU the system lets processes use.
+    if unsafe { libc::sched_getaffinity(1, size, &mut all) } != 0 {
+        // SAFETY: as above, for this thread's own mask.
+        unsafe { libc::sched_getaffinity(0, size, &mut all) };
+    }
+    let mut others = all;
+    // SAFETY: `cpu` < CPU_SETSIZE (the caller checked it).
+    unsafe { libc::CPU_CLR(cpu, &mut others) };
+    // SAFETY: CPU_COUNT reads the plain-data set.
+    if unsafe { libc::CPU_COUNT(&others) } == 0 {
+        return Err(format!("--cpu {cpu}: no other CPU for the other threads; they share CPU {cpu}"));
+    }
+    // SAFETY: gettid has no preconditions.
+    let me = unsafe { libc::gettid() };
+    let tasks = std::fs::read_dir("/proc/self/task").map_err(|e| format!("--cpu {cpu}: /proc/self/task: {e}"))?;
+    for tid in tasks.filter_map(|t| t.ok()?.file_name().to_str()?.parse::<libc::pid_t>().ok()) {
+        if tid == me {
+            continue;
+        }
+        // SAFETY: as above; a thread that has exited makes the call fail, which is fine.
+        let mut mask: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+        // SAFETY: `mask` is valid and writable.
+        if unsafe { libc::sched_getaffinity(tid, size, &mut mask) } != 0 || unsafe { libc::CPU_COUNT(&mask) } <= 1 {
+            continue;
+        }
+        // SAFETY: `others` is a valid cpu_set_t; a failure leaves that thread where it was.
+        unsafe { libc::sched_setaffinity(tid, size, &others) };
+    }
+    Ok(())
 }
 
 /// Runs `tick(index)` every period on absolute deadlines until it returns
@@ -247,14 +338,60 @@ mod tests {
         assert_eq!(r.cycles, 1);
     }
 
+    fn affinity_of(tid: libc::pid_t) -> Vec<usize> {
+        // SAFETY: plain data, filled by the call.
+        let mut mask: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+        // SAFETY: `mask` is valid and writable.
+        assert_eq!(unsafe { libc::sched_getaffinity(tid, std::mem::size_of::<libc::cpu_set_t>(), &mut mask) }, 0);
+        // SAFETY: CPU_ISSET reads the set; i < CPU_SETSIZE.
+        (0..libc::CPU_SETSIZE as usize).filter(|&i| unsafe { libc::CPU_ISSET(i, &mask) }).collect()
+    }
+
+    #[test]
+    fn pinning_the_loop_moves_the_other_threads_off_its_cpu() {
+        // SAFETY: gettid has no preconditions.
+        let main_tid = unsafe { libc::gettid() };
+        let before = affinity_of(main_tid);
+        if before.len() < 2 {
+            // One CPU: nothing to move the others to; the setup says so.
+            let w = std::thread::spawn(move || setup_thread(&RtOptions { cpu: Some(before[0]), ..RtOptions::default() }))
+                .join()
+                .unwrap()
+                .warnings;
+            assert!(w.iter().any(|w| w.contains("no other CPU")), "{w:?}");
+            return;
+        }
+        let cpu = before[0];
+        let warnings =
+            std::thread::spawn(move || setup_thread(&RtOptions { cpu: Some(cpu), ..RtOptions::default() }).warnings)
+                .join()
+                .unwrap();
+        assert!(warnings.is_empty(), "{warnings:?}");
+        let after = affinity_of(main_tid);
+        // Put every thread of the test process back where it was.
+        // SAFETY: plain data; the set holds CPUs this process had.
+        let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+        for &c in &before {
+            // SAFETY: c < CPU_SETSIZE (it came from a cpu_set_t).
+            unsafe { libc::CPU_SET(c, &mut set) };
+        }
+        for task in std::fs::read_dir("/proc/self/task").unwrap().flatten() {
+            if let Ok(tid) = task.file_name().to_string_lossy().parse::<libc::pid_t>() {
+                // SAFETY: valid set; a thread that has exited makes it fail harmlessly.
+                unsafe { libc::sched_setaffinity(tid, std::mem::size_of::<libc::cpu_set_t>(), &set) };
+            }
+        }
+        assert!(!after.contains(&cpu) && !after.is_empty(), "the monitor thread may still run on CPU {cpu}: {after:?}");
+    }
+
     #[test]
     fn unpermitted_settings_warn_instead_of_failing() {
         // A CPU this machine does not have: the syscall refuses it.
-        let w = setup_thread(&RtOptions { cpu: Some(1000), ..RtOptions::default() });
+        let w = setup_thread(&RtOptions { cpu: Some(1000), ..RtOptions::default() }).warnings;
         assert_eq!(w.len(), 1, "{w:?}");
         assert!(w[0].contains("--cpu 1000"));
         // Beyond a cpu_set_t: refused before the call (CPU_SET would panic).
-        let w = setup_thread(&RtOptions { cpu: Some(4095), ..RtOptions::default() });
+        let w = setup_thread(&RtOptions { cpu: Some(4095), ..RtOptions::default() }).warnings;
         assert!(w.len() == 1 && w[0].contains("--cpu 4095"), "{w:?}");
     }
 }

@@ -80,6 +80,10 @@ fn float_flags_out_of_range_exit_2_without_a_panic() {
     }
     let o = run(abs_hil(&["sim", "--bus-latency-ms", "18446744073709551615"]));
     assert_fails(&o, 2, &["--bus-latency-ms"]);
+    for v in ["-1", "100001", "1e3"] {
+        let o = run(abs_hil(&["rt-bench", "--seconds=1", &format!("--cpu-dma-latency-us={v}")]));
+        assert_fails(&o, 2, &["--cpu-dma-latency-us"]);
+    }
 }
 
 #[test]

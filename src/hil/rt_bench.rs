@@ -16,11 +16,37 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
+/// What each tick of [`run_inprocess_rt`] does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum TickWork {
+    /// Both nodes, every frame over the in-process bus: the real work.
+    #[default]
+    Full,
+    /// Nothing but the loop machinery: the sleep, the lateness sample into
+    /// its ring, the reader thread draining it. What this shows against
+    /// cyclictest is the loop's own cost; what `full` adds is the work's
+    /// (its cache and TLB footprint after each sleep among it).
+    Empty,
+    /// A busy wait as long as a full tick's median work ([`SPIN_NS`]),
+    /// touching no memory: what `full` adds beyond it is the work's cache
+    /// and TLB footprint, not its CPU time.
+    Spin,
+}
+
+/// How long a [`TickWork::Spin`] tick busy-waits: about the median work
+/// of a full tick on the development machine (docs/PERFORMANCE.md).
+pub const SPIN_NS: u64 = 10_000;
+
 /// Result of [`run_inprocess_rt`].
 #[derive(Debug, Clone, Serialize)]
 pub struct RtBenchResult {
     /// Tick rate.
     pub rate_hz: u32,
+    /// What the ticks did.
+    pub work: TickWork,
+    /// The loop's settings: SCHED_FIFO priority, CPU, mlock, DMA latency.
+    pub settings: String,
     /// Ticks run.
     pub cycles: u64,
     /// Deadlines missed.
@@ -41,8 +67,14 @@ impl crate::output::Render for RtBenchResult {
             format!("p50 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us", x.p50_us, x.p99_us, x.p999_us, x.max_us)
         };
         let mut s = format!(
-            "rt-bench: {} Hz, {} cycles, {} missed deadlines, {} stops\n  wake-up lateness  {}\n  tick work         {}\n",
+            "rt-bench: {} Hz, {} tick, {}, {} cycles, {} missed deadlines, {} stops\n  wake-up lateness  {}\n  tick work         {}\n",
             self.rate_hz,
+            match self.work {
+                TickWork::Full => "full",
+                TickWork::Empty => "empty",
+                TickWork::Spin => "spin",
+            },
+            self.settings,
             self.cycles,
             self.missed_deadlines,
             self.stops,
@@ -60,11 +92,14 @@ impl crate::output::Render for RtBenchResult {
 /// [`crate::bus::VirtualBus`] inside one real-time thread, one tick per
 /// period, the scenario restarted at each standstill. For timing figures on
 /// a host without CAN (the QEMU guest's are not valid), next to cyclictest.
+/// With [`TickWork::Empty`] the ticks do nothing, which separates the
+/// loop machinery's cost from the work's.
 pub fn run_inprocess_rt(
     cfg: &Config,
     scenario: &Scenario,
     opts: RtOptions,
     seconds: f64,
+    work: TickWork,
 ) -> std::io::Result<RtBenchResult> {
     let cfg = cfg.clone();
     let scenario = scenario.clone();
@@ -74,7 +109,9 @@ pub fn run_inprocess_rt(
     let done = Arc::new(AtomicBool::new(false));
     let done_t = done.clone();
     let handle = std::thread::Builder::new().name("abs-rt-bench".into()).spawn(move || {
-        let warnings = rt::setup_thread(&opts);
+        // Held for the loop's life: it keeps the CPU wake-up latency request.
+        let mut setup = rt::setup_thread(&opts);
+        let warnings = std::mem::take(&mut setup.warnings);
         let period = Tick::period_of_rate(opts.rate_hz);
         let bus = VirtualBus::new(0);
         let (mut pp, mut cp) = (bus.port(), bus.port());
@@ -85,6 +122,19 @@ pub fn run_inprocess_rt(
         let mut t0 = 0u64;
         let never = AtomicBool::new(false);
         let r = rt::run_loop(&opts, &never, &mut late_tx, |k| {
+            let next = if k + 1 >= ticks { Flow::Stop } else { Flow::Continue };
+            match work {
+                TickWork::Full => {}
+                TickWork::Empty => return next,
+                TickWork::Spin => {
+                    let start = rt::monotonic_ns();
+                    while rt::monotonic_ns() - start < SPIN_NS {
+                        std::hint::spin_loop();
+                    }
+                    let _ = work_tx.push((rt::monotonic_ns() - start).min(u64::from(u32::MAX)) as u32);
+                    return next;
+                }
+            }
             let start = rt::monotonic_ns();
             node::exchange(&mut plant, &mut ctrl, &mut pp, &mut cp, Tick::new(k - t0, period), &mut out);
             bus.advance(period);
@@ -109,23 +159,43 @@ pub fn run_inprocess_rt(
         done_t.store(true, Ordering::Release);
         (r, stops, warnings)
     })?;
-    let (mut late, mut work) = (NsHistogram::default(), NsHistogram::default());
+    let (mut late, mut work_ns) = (NsHistogram::default(), NsHistogram::default());
     while !done.load(Ordering::Acquire) {
         // Not the real-time thread: a plain sleep paces the reader.
         std::thread::sleep(Duration::from_millis(100));
         drain(&mut late, &mut late_rx);
-        drain(&mut work, &mut work_rx);
+        drain(&mut work_ns, &mut work_rx);
     }
     let (r, stops, warnings) = handle.join().map_err(|_| std::io::Error::other("real-time thread panicked"))?;
     drain(&mut late, &mut late_rx);
-    drain(&mut work, &mut work_rx);
+    drain(&mut work_ns, &mut work_rx);
     Ok(RtBenchResult {
         rate_hz: opts.rate_hz,
+        work,
+        settings: settings_text(&opts),
         cycles: r.cycles,
         missed_deadlines: r.missed_deadlines,
         lateness: late.percentiles(),
-        tick_work: work.percentiles(),
+        tick_work: work_ns.percentiles(),
         stops,
         warnings,
     })
+}
+
+/// The loop's settings in words, for the report.
+fn settings_text(o: &RtOptions) -> String {
+    let mut s = match o.rt_priority {
+        Some(p) => format!("SCHED_FIFO {p}"),
+        None => "SCHED_OTHER".to_string(),
+    };
+    if let Some(c) = o.cpu {
+        s += &format!(", CPU {c}");
+    }
+    if o.lock_memory {
+        s += ", mlock";
+    }
+    if let Some(us) = o.cpu_dma_latency_us {
+        s += &format!(", cpu_dma_latency {us} us");
+    }
+    s
 }

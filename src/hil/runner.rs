@@ -119,7 +119,9 @@ pub fn spawn<N: RtNode, B: CanBus + Send + 'static>(
     let done = Arc::new(AtomicBool::new(false));
     let done_t = done.clone();
     let thread = std::thread::Builder::new().name(name.into()).spawn(move || {
-        let mut report = RtReport { warnings: rt::setup_thread(&opts), ..RtReport::default() };
+        // Held for the loop's life: it keeps the CPU wake-up latency request.
+        let mut setup = rt::setup_thread(&opts);
+        let mut report = RtReport { warnings: std::mem::take(&mut setup.warnings), ..RtReport::default() };
         let period = Tick::period_of_rate(opts.rate_hz);
         let mut out = Outbox::default();
         let never = AtomicBool::new(false);
