@@ -44,6 +44,17 @@ fn num(v: &NumericValue) -> f64 {
     }
 }
 
+/// The raw range of a signal, as `Scaling::raw_bounds` in src/can/mod.rs
+/// works it out (a unit test there checks every generated constant against
+/// it): the DBC range in whole steps, saturated to the bit width.
+fn raw_bounds(factor: f64, offset: f64, min: f64, max: f64, bits: u64, signed: bool) -> (i64, i64) {
+    let (lo_bits, hi_bits) =
+        if signed { (-(1i64 << (bits - 1)), (1i64 << (bits - 1)) - 1) } else { (0, (1i64 << bits) - 1) };
+    let lo = (((min - offset) / factor).ceil() as i64).max(lo_bits);
+    let hi = (((max - offset) / factor + 1e-9).floor() as i64).min(hi_bits);
+    (lo, hi)
+}
+
 fn screaming(name: &str) -> String {
     let mut s = String::new();
     for (i, ch) in name.chars().enumerate() {
@@ -92,9 +103,10 @@ fn scaling_table(dbc: &Dbc) -> Result<String, Box<dyn Error>> {
         for sig in &msg.signals {
             let name = format!("{m}_{}", screaming(&sig.name));
             let signed = matches!(sig.value_type, ValueType::Signed);
+            let (raw_min, raw_max) = raw_bounds(sig.factor, sig.offset, num(&sig.min), num(&sig.max), sig.size, signed);
             writeln!(
                 s,
-                "/// Scaling of `{}.{}` [{}].\npub const {name}: Scaling = Scaling {{ factor: {:?}, offset: {:?}, min: {:?}, max: {:?}, bits: {}, signed: {signed} }};",
+                "/// Scaling of `{}.{}` [{}].\npub const {name}: Scaling = Scaling {{ factor: {:?}, offset: {:?}, min: {:?}, max: {:?}, bits: {}, signed: {signed}, raw_min: {raw_min}, raw_max: {raw_max} }};",
                 msg.name, sig.name, sig.unit, sig.factor, sig.offset, num(&sig.min), num(&sig.max), sig.size
             )?;
             writeln!(

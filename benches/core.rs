@@ -1,5 +1,5 @@
 //! Benchmarks of the pure core (criterion): one 4-wheel controller step,
-//! one plant millisecond with its substeps, encode + decode of one cycle's
+//! one plant millisecond with its (4) substeps, encode + decode of one cycle's
 //! frames, a whole wet-jennite stop, and the ideal stop the scoring compares
 //! against. Figures in docs/PERFORMANCE.md.
 
@@ -47,7 +47,7 @@ fn plant_millisecond(c: &mut Criterion) {
         || Plant::new(&cfg.vehicle, &cfg.ecb, &cfg.sensors, &cfg.plant, Road::uniform("wet-jennite", t), 27.0, 1);
     let mut plant = fresh();
     let inp = PlantInputs { duty: Wheels::splat(0.5), pedal: 1.0 };
-    c.bench_function("plant_1ms_10_substeps", |b| {
+    c.bench_function("plant_1ms_4_substeps", |b| {
         b.iter(|| {
             if plant.truth().stopped {
                 plant = fresh();

@@ -173,6 +173,19 @@ impl LogArgs {
     }
 }
 
+/// What `rt-bench` runs.
+#[derive(Debug, Clone, Copy, Args)]
+pub struct RtBenchArgs {
+    /// How long to run, in seconds (above 0, at most 3600).
+    #[arg(long, default_value_t = 10.0, value_parser = parse_run_seconds)]
+    pub seconds: f64,
+    /// What each tick does: `full` (both nodes and their frames), `empty`
+    /// (only the loop machinery, to compare with cyclictest) or `spin` (a
+    /// busy wait as long as a full tick, touching no memory).
+    #[arg(long, value_enum, default_value_t = crate::hil::rt_bench::TickWork::Full)]
+    pub work: crate::hil::rt_bench::TickWork,
+}
+
 /// Real-time loop settings of the SocketCAN nodes.
 #[derive(Debug, Clone, Copy, Args)]
 pub struct RtArgs {

@@ -118,19 +118,14 @@ enum Command {
     /// in-process bus inside one real-time thread (scripts/rt-bench.sh runs
     /// it next to cyclictest).
     RtBench {
-        /// How long to run, in seconds (above 0, at most 3600).
-        #[arg(long, default_value_t = 10.0, value_parser = cli::parse_run_seconds)]
-        seconds: f64,
+        #[command(flatten)]
+        bench: cli::RtBenchArgs,
         #[command(flatten)]
         scenario: ScenarioArgs,
         #[command(flatten)]
         output: OutputArgs,
         #[command(flatten)]
         rt: RtArgs,
-        /// What each tick does: `full` (both nodes and their frames) or
-        /// `empty` (only the loop machinery, to compare with cyclictest).
-        #[arg(long, value_enum, default_value_t = hil::rt_bench::TickWork::Full)]
-        work: hil::rt_bench::TickWork,
     },
     #[command(flatten)]
     League(abs_hil::league::LeagueCommand),
@@ -223,9 +218,9 @@ fn run(command: Command) -> Result<(), Error> {
             Ok(())
         }
         Command::Results { config, seed } => Ok(output::print(&results::table(&config.load()?, seed)?)?),
-        Command::RtBench { seconds, scenario, output, rt, work } => {
+        Command::RtBench { bench, scenario, output, rt } => {
             let sc = scenario.load()?;
-            let r = hil::run_inprocess_rt(&Config::default(), &sc, rt.options(), seconds, work)
+            let r = hil::run_inprocess_rt(&Config::default(), &sc, rt.options(), bench.seconds, bench.work)
                 .map_err(RunError::Thread)?;
             Ok(output::print(&output.format().render(&r))?)
         }

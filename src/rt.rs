@@ -354,10 +354,11 @@ mod tests {
         let before = affinity_of(main_tid);
         if before.len() < 2 {
             // One CPU: nothing to move the others to; the setup says so.
-            let w = std::thread::spawn(move || setup_thread(&RtOptions { cpu: Some(before[0]), ..RtOptions::default() }))
-                .join()
-                .unwrap()
-                .warnings;
+            let w =
+                std::thread::spawn(move || setup_thread(&RtOptions { cpu: Some(before[0]), ..RtOptions::default() }))
+                    .join()
+                    .unwrap()
+                    .warnings;
             assert!(w.iter().any(|w| w.contains("no other CPU")), "{w:?}");
             return;
         }

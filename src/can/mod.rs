@@ -25,7 +25,8 @@ pub mod scaling {
     include!(concat!(env!("OUT_DIR"), "/abs_hil_scaling.rs"));
 }
 
-/// Factor, offset and range of one signal, as the DBC gives them.
+/// Factor, offset and range of one signal, as the DBC gives them, with the
+/// raw range they allow.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Scaling {
     /// Physical value of one raw step.
@@ -40,15 +41,26 @@ pub struct Scaling {
     pub bits: u32,
     /// Two's complement signal.
     pub signed: bool,
+    /// Smallest raw value: the DBC minimum rounded up to a step, within the
+    /// bit width ([`Scaling::raw_bounds`]; build.rs works it out once, and a
+    /// test checks every generated signal against this function).
+    pub raw_min: i64,
+    /// Largest raw value: the DBC maximum rounded down to a step, within
+    /// the bit width.
+    pub raw_max: i64,
 }
 
 impl Scaling {
-    /// The raw value nearest to `value`, saturated to the DBC range (and to
-    /// the bit width). NaN maps to the raw value of `min`.
-    ///
-    /// dbc-codegen's own setters truncate toward zero, which biases every
-    /// signal by up to one step; this rounds to nearest instead.
-    pub fn raw(&self, value: f64) -> i64 {
+    /// A scaling with its raw range worked out.
+    pub fn new(factor: f64, offset: f64, min: f64, max: f64, bits: u32, signed: bool) -> Self {
+        let mut s = Self { factor, offset, min, max, bits, signed, raw_min: 0, raw_max: 0 };
+        (s.raw_min, s.raw_max) = s.raw_bounds();
+        s
+    }
+
+    /// The raw range: the DBC's `[min, max]` in whole steps (`max` with a
+    /// 1e-9 step of tolerance), saturated to the bit width.
+    pub fn raw_bounds(&self) -> (i64, i64) {
         let (lo_bits, hi_bits) = if self.signed {
             (-(1i64 << (self.bits - 1)), (1i64 << (self.bits - 1)) - 1)
         } else {
@@ -56,11 +68,32 @@ impl Scaling {
         };
         let lo = (((self.min - self.offset) / self.factor).ceil() as i64).max(lo_bits);
         let hi = (((self.max - self.offset) / self.factor + 1e-9).floor() as i64).min(hi_bits);
+        (lo, hi)
+    }
+
+    /// The raw value nearest to `value` (halves away from zero), saturated
+    /// to the DBC range (and to the bit width). NaN maps to the raw value of
+    /// `min`.
+    ///
+    /// dbc-codegen's own setters truncate toward zero, which biases every
+    /// signal by up to one step; this rounds to nearest instead.
+    pub fn raw(&self, value: f64) -> i64 {
         if value.is_nan() {
-            return lo;
+            return self.raw_min;
         }
-        let raw = ((value - self.offset) / self.factor).round();
-        (raw.clamp(lo as f64, hi as f64)) as i64
+        let steps = ((value - self.offset) / self.factor).clamp(self.raw_min as f64, self.raw_max as f64);
+        // Round half away from zero without a libm call: the cast truncates
+        // toward zero (exact, |steps| < 2^63 after the clamp), then the
+        // remainder decides. Equal to `steps.round() as i64`.
+        let whole = steps as i64;
+        let rest = steps - whole as f64;
+        if rest >= 0.5 {
+            whole + 1
+        } else if rest <= -0.5 {
+            whole - 1
+        } else {
+            whole
+        }
     }
 
     /// The physical value of a raw value.
@@ -255,6 +288,35 @@ mod tests {
         assert_eq!(slip.raw(-0.275), 0);
         assert_eq!(slip.raw(0.2), 95);
         assert_eq!(slip.raw(1.0), 255);
+    }
+
+    #[test]
+    fn generated_raw_ranges_are_the_ones_the_scaling_works_out() {
+        for m in scaling::MESSAGES {
+            for s in m.signals {
+                let sc = s.scaling;
+                assert_eq!((sc.raw_min, sc.raw_max), sc.raw_bounds(), "{}.{}", m.name, s.name);
+                assert_eq!(Scaling::new(sc.factor, sc.offset, sc.min, sc.max, sc.bits, sc.signed), sc);
+            }
+        }
+    }
+
+    #[test]
+    fn raw_rounds_exactly_as_round_does() {
+        // Halves, near-halves and the ends, on every generated signal.
+        for m in scaling::MESSAGES {
+            for s in m.signals {
+                let sc = s.scaling;
+                for k in -40i32..=40 {
+                    for frac in [0.0, 0.25, 0.5 - 1e-12, 0.5, 0.5 + 1e-12, 0.75] {
+                        let steps = f64::from(k) * 37.0 + frac * f64::from(k.signum());
+                        let v = sc.offset + steps * sc.factor;
+                        let expect = ((v - sc.offset) / sc.factor).round().clamp(sc.raw_min as f64, sc.raw_max as f64);
+                        assert_eq!(sc.raw(v), expect as i64, "{}.{} at {v}", m.name, s.name);
+                    }
+                }
+            }
+        }
     }
 
     #[test]

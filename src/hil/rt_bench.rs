@@ -112,43 +112,22 @@ pub fn run_inprocess_rt(
         // Held for the loop's life: it keeps the CPU wake-up latency request.
         let mut setup = rt::setup_thread(&opts);
         let warnings = std::mem::take(&mut setup.warnings);
-        let period = Tick::period_of_rate(opts.rate_hz);
-        let bus = VirtualBus::new(0);
-        let (mut pp, mut cp) = (bus.port(), bus.port());
-        let mut plant = PlantNode::new(&cfg, &scenario, 1);
-        let mut ctrl = ControllerNode::new(&cfg);
-        let mut out = Outbox::default();
-        let mut stops = 0u64;
-        let mut t0 = 0u64;
+        let mut bench = Stops::new(&cfg, &scenario, Tick::period_of_rate(opts.rate_hz));
         let never = AtomicBool::new(false);
         let r = rt::run_loop(&opts, &never, &mut late_tx, |k| {
-            let next = if k + 1 >= ticks { Flow::Stop } else { Flow::Continue };
-            match work {
-                TickWork::Full => {}
-                TickWork::Empty => return next,
+            let work_ns = match work {
+                TickWork::Full => bench.tick(k),
+                TickWork::Empty => None,
                 TickWork::Spin => {
                     let start = rt::monotonic_ns();
                     while rt::monotonic_ns() - start < SPIN_NS {
                         std::hint::spin_loop();
                     }
-                    let _ = work_tx.push((rt::monotonic_ns() - start).min(u64::from(u32::MAX)) as u32);
-                    return next;
+                    Some(rt::monotonic_ns() - start)
                 }
-            }
-            let start = rt::monotonic_ns();
-            node::exchange(&mut plant, &mut ctrl, &mut pp, &mut cp, Tick::new(k - t0, period), &mut out);
-            bus.advance(period);
-            if plant.truth().stopped {
-                // A new stop: rebuilding the nodes allocates, so it is done
-                // outside the measured work and counted separately.
-                stops += 1;
-                plant = PlantNode::new(&cfg, &scenario, 1 + stops);
-                ctrl = ControllerNode::new(&cfg);
-                while let Ok(Some(_)) = cp.try_recv() {}
-                while let Ok(Some(_)) = pp.try_recv() {}
-                t0 = k + 1;
-            } else {
-                let _ = work_tx.push((rt::monotonic_ns() - start).min(u64::from(u32::MAX)) as u32);
+            };
+            if let Some(ns) = work_ns {
+                let _ = work_tx.push(ns.min(u64::from(u32::MAX)) as u32);
             }
             if k + 1 >= ticks {
                 Flow::Stop
@@ -156,6 +135,7 @@ pub fn run_inprocess_rt(
                 Flow::Continue
             }
         });
+        let stops = bench.stops;
         done_t.store(true, Ordering::Release);
         (r, stops, warnings)
     })?;
@@ -180,6 +160,61 @@ pub fn run_inprocess_rt(
         stops,
         warnings,
     })
+}
+
+/// The full tick's work: both nodes on a virtual bus, one stop after the
+/// other.
+struct Stops<'a> {
+    cfg: &'a Config,
+    scenario: &'a Scenario,
+    period: Duration,
+    bus: VirtualBus,
+    ports: (crate::bus::VirtualPort, crate::bus::VirtualPort),
+    plant: PlantNode,
+    ctrl: ControllerNode,
+    out: Outbox,
+    stops: u64,
+    first_tick: u64,
+}
+
+impl<'a> Stops<'a> {
+    fn new(cfg: &'a Config, scenario: &'a Scenario, period: Duration) -> Self {
+        let bus = VirtualBus::new(0);
+        let ports = (bus.port(), bus.port());
+        Self {
+            cfg,
+            scenario,
+            period,
+            bus,
+            ports,
+            plant: PlantNode::new(cfg, scenario, 1),
+            ctrl: ControllerNode::new(cfg),
+            out: Outbox::default(),
+            stops: 0,
+            first_tick: 0,
+        }
+    }
+
+    /// Loop tick `k`: one exchange of both nodes; the time it took, or
+    /// `None` for the tick that ends a stop (rebuilding the nodes
+    /// allocates, so it is done outside the measured work and counted).
+    fn tick(&mut self, k: u64) -> Option<u64> {
+        let start = rt::monotonic_ns();
+        let (pp, cp) = &mut self.ports;
+        let now = Tick::new(k - self.first_tick, self.period);
+        node::exchange(&mut self.plant, &mut self.ctrl, pp, cp, now, &mut self.out);
+        self.bus.advance(self.period);
+        if !self.plant.truth().stopped {
+            return Some(rt::monotonic_ns() - start);
+        }
+        self.stops += 1;
+        self.plant = PlantNode::new(self.cfg, self.scenario, 1 + self.stops);
+        self.ctrl = ControllerNode::new(self.cfg);
+        while let Ok(Some(_)) = cp.try_recv() {}
+        while let Ok(Some(_)) = pp.try_recv() {}
+        self.first_tick = k + 1;
+        None
+    }
 }
 
 /// The loop's settings in words, for the report.

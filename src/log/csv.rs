@@ -230,7 +230,7 @@ mod tests {
 
     #[test]
     fn decimals_follow_the_resolution() {
-        let s = |factor, offset| Scaling { factor, offset, min: 0.0, max: 1.0, bits: 8, signed: false };
+        let s = |factor, offset| Scaling::new(factor, offset, 0.0, 1.0, 8, false);
         assert_eq!([decimals(&s(1.0, 0.0)), decimals(&s(0.025, 0.0)), decimals(&s(0.1, -40.0))], [0, 3, 1]);
         assert_eq!(decimals(&s(0.5, 0.25)), 2);
         assert_eq!(field("a,b"), "\"a,b\"");

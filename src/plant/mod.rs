@@ -41,7 +41,7 @@ pub struct PlantSettings {
 impl Default for PlantSettings {
     fn default() -> Self {
         Self {
-            substeps: 10,
+            substeps: 4,
             slip_speed_floor_mps: 1.0,
             standstill_speed_mps: 0.1,
             duty_timeout_action: DutyTimeoutAction::PedalBackup,
@@ -220,14 +220,22 @@ impl Plant {
                 let target = inputs.duty[w].clamp(0.0, 1.0) * full;
                 t.current_a[w] = (target + (t.current_a[w] - target) * coil_decay).max(0.0);
 
-                let omega = t.omega_radps[w];
                 let tire = self.road.tire_at(axle_position(t, v, w), w.is_left());
-                let denom = t.speed_mps.max(r * omega).max(self.settings.slip_speed_floor_mps);
-                let slip = (t.speed_mps - r * omega) / denom;
-                let force = tire.mu(slip) * t.normal_load_n[w];
-                let torque = self.ecb.torque_nm(omega, t.current_a[w]);
-                let omega_dot = (force * r - torque) / self.inertia[w];
-                t.omega_radps[w] = (omega + omega_dot * h).max(0.0);
+                let road =
+                    RoadState { speed_mps: t.speed_mps, accel_mps2: t.accel_mps2, normal_load_n: t.normal_load_n[w] };
+                let floor = self.settings.slip_speed_floor_mps;
+                let (omega, force, torque) = wheel_substep(
+                    t.omega_radps[w],
+                    t.current_a[w],
+                    &road,
+                    &tire,
+                    &self.ecb,
+                    self.inertia[w],
+                    r,
+                    floor,
+                    h,
+                );
+                t.omega_radps[w] = omega;
                 t.brake_torque_nm[w] = torque;
                 t.tire_force_n[w] = force;
                 last_tire[i] = Some(tire);
@@ -311,6 +319,56 @@ fn axle_position(t: &Truth, v: &VehicleParams, w: Wheel) -> f64 {
     } else {
         t.distance_m - v.wheelbase_m
     }
+}
+
+/// What a wheel's substep needs of the vehicle.
+struct RoadState {
+    speed_mps: f64,
+    accel_mps2: f64,
+    normal_load_n: f64,
+}
+
+/// One substep of one wheel: its new speed, the tire force and the ECB
+/// torque at the start of the substep.
+///
+/// Linearly implicit Euler on the tire's stiffness (models.md 2.2): the tire
+/// force pulls omega towards the slip its torque balances at the rate
+/// k = -dω'/dω, where forward Euler needs h k < 2. The step solves the
+/// linearised equation implicitly in omega, with the road speed's known
+/// change (the previous substep's deceleration) as the equilibrium's drift,
+/// so that a wheel tracking its equilibrium slip is stepped without lag.
+/// Beyond the friction peak (mu' < 0: the wheel's own instability) it is
+/// forward Euler.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn wheel_substep(
+    omega: f64,
+    current_a: f64,
+    road: &RoadState,
+    tire: &tire::Burckhardt,
+    ecb: &EcbParams,
+    inertia: f64,
+    r: f64,
+    floor_mps: f64,
+    h: f64,
+) -> (f64, f64, f64) {
+    let v = road.speed_mps;
+    let denom = v.max(r * omega).max(floor_mps);
+    let slip = (v - r * omega) / denom;
+    let (mu, slope) = tire.mu_and_slope(slip);
+    let force = mu * road.normal_load_n;
+    let torque = ecb.torque_nm(omega, current_a);
+    let omega_dot = (force * r - torque) / inertia;
+    let pull = road.normal_load_n * slope.max(0.0) * r / inertia;
+    let (ds_domega, ds_dv) = if r * omega > v && r * omega >= floor_mps {
+        (-v / (r * omega * omega), 1.0 / (r * omega))
+    } else if v >= floor_mps {
+        (-r / denom, r * omega / (denom * denom))
+    } else {
+        (-r / denom, 1.0 / denom)
+    };
+    let (k, drift) = (-pull * ds_domega, pull * ds_dv * road.accel_mps2);
+    ((omega + h * (omega_dot + h * drift) / (1.0 + h * k)).max(0.0), force, torque)
 }
 
 #[cfg(test)]

@@ -57,6 +57,17 @@ impl Burckhardt {
         m.max(0.0).copysign(s)
     }
 
+    /// [`Self::mu`] and its slope dmu/d|s| at `slip`, from one `exp`. The
+    /// slope is 0 where the friction is held at 0 or the slip is clipped.
+    pub fn mu_and_slope(&self, slip: f64) -> (f64, f64) {
+        let s = slip.clamp(-1.0, 1.0);
+        let a = s.abs();
+        let e = (-self.c2 * a).exp();
+        let m = self.c1 * (1.0 - e) - self.c3 * a;
+        let slope = if m > 0.0 && slip.abs() < 1.0 { self.c1 * self.c2 * e - self.c3 } else { 0.0 };
+        (m.max(0.0).copysign(s), slope)
+    }
+
     /// Slip of peak friction, ln(c1 c2 / c3) / c2, within 0..1 (1 when the
     /// curve keeps rising, c3 = 0).
     pub fn peak_slip(&self) -> f64 {
@@ -103,6 +114,27 @@ mod tests {
         let t = surface("wet-jennite").unwrap().tire;
         assert!((t.mu(0.2) - 0.5).abs() < 0.001);
         assert!((t.mu(1.0) - 0.35).abs() < 0.002);
+    }
+
+    #[test]
+    fn slope_is_the_derivative_and_friction_the_same_bits() {
+        for surf in SURFACES {
+            let t = surf.tire;
+            for k in 0..=200 {
+                let s = -1.0 + f64::from(k) * 0.01 + 0.003;
+                let (mu, slope) = t.mu_and_slope(s);
+                assert_eq!(mu.to_bits(), t.mu(s).to_bits(), "{} at {s}", surf.name);
+                if s.abs() < 0.995 && t.mu(s).abs() > 1e-6 {
+                    let h = 1e-6;
+                    let numeric = (t.mu(s.abs() + h) - t.mu(s.abs() - h)) / (2.0 * h);
+                    assert!(
+                        (slope - numeric).abs() < 1e-4 * (1.0 + numeric.abs()),
+                        "{} at {s}: {slope} vs {numeric}",
+                        surf.name
+                    );
+                }
+            }
+        }
     }
 
     #[test]

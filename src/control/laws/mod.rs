@@ -143,7 +143,7 @@ impl Default for AbsParams {
             estimate_alpha: true,
             entry_slip: 0.12,
             exit_time_s: 0.15,
-            min_speed_mps: 1.5,
+            min_speed_mps: 2.0,
             stable_slope: 0.5,
             entry_slip_hard: 0.25,
             slip_lead_s: 0.02,
