@@ -315,6 +315,8 @@ impl ControllerNode {
     pub fn shutdown(&mut self, out: &mut Outbox) {
         out.clear();
         self.state = NodeState::SafeStop;
+        // Nothing is regulated any more: the status says so.
+        self.last.abs_active = Wheels::splat(false);
         let duty = DutyMsg { duty: Wheels::splat(0.0), abs_active: Wheels::splat(false) };
         out.push(codec::encode_duty(&duty, &mut self.tx_duty));
         out.push(codec::encode_status(&self.status()));
@@ -327,11 +329,15 @@ impl ControllerNode {
 pub struct Telemetry {
     /// Duty applied this tick.
     pub duty: Wheels<f64>,
-    /// ABS mode flags of the last accepted duty frame.
+    /// ABS mode flags of the last accepted duty frame while duty frames
+    /// are fresh; all off once the duty timeout has fired (the ECB drivers'
+    /// safe state, not the controller, is then what brakes the wheels).
     pub abs_active: Wheels<bool>,
-    /// Torque commands of the last `ControllerTorque` frame.
+    /// Torque commands of the last `ControllerTorque` frame, zero once it is
+    /// older than [`PlantNode::LOGGING_TIMEOUT_CYCLES`] cycles.
     pub torque_cmd_nm: Wheels<f64>,
-    /// Last `ControllerStatus` frame.
+    /// Last `ControllerStatus` frame; its ABS mode bits cleared once it is
+    /// older than [`PlantNode::LOGGING_TIMEOUT_CYCLES`] cycles.
     pub status: StatusMsg,
     /// Whether the duty timeout's safe state is applied.
     pub duty_timed_out: bool,
@@ -345,11 +351,21 @@ pub struct PlantNode {
     settings: PlantSettings,
     rx: RxSet,
     instrumentation_cycle: Duration,
+    status_cycle: Duration,
     tx_speeds: E2eSender,
     tx_currents: E2eSender,
     tx_chassis: E2eSender,
     last_duty: Option<Duration>,
     good_duty: Wheels<f64>,
+    /// ABS flags of the last accepted duty frame (whether fresh or not).
+    duty_abs: Wheels<bool>,
+    /// Tick times of the last accepted `ControllerStatus` and
+    /// `ControllerTorque` frames.
+    last_status: Option<Duration>,
+    last_torque: Option<Duration>,
+    /// The logging frames as received (the telemetry holds what is fresh).
+    rx_status: StatusMsg,
+    rx_torque: Wheels<f64>,
     /// What the controller said, as received.
     pub telemetry: Telemetry,
     /// Frame counts.
@@ -382,11 +398,17 @@ impl PlantNode {
             settings: cfg.plant.clone(),
             rx: RxSet::of_node(crate::can::PLANT, cfg.controller.faults.max_counter_gap),
             instrumentation_cycle: cycle_of(m::WheelTorques::MESSAGE_ID),
+            status_cycle: cycle_of(m::ControllerStatus::MESSAGE_ID),
             tx_speeds: E2eSender::default(),
             tx_currents: E2eSender::default(),
             tx_chassis: E2eSender::default(),
             last_duty: None,
             good_duty: Wheels::splat(0.0),
+            duty_abs: Wheels::splat(false),
+            last_status: None,
+            last_torque: None,
+            rx_status: StatusMsg::default(),
+            rx_torque: Wheels::splat(0.0),
             telemetry: Telemetry::default(),
             stats: RxStats::default(),
             duty_timeouts: 0,
@@ -400,7 +422,7 @@ impl PlantNode {
     /// Whether the controller has said (in `ControllerStatus`) that it is
     /// armed or running.
     pub fn controller_ready(&self) -> bool {
-        matches!(self.telemetry.status.state, NodeState::Armed | NodeState::Running)
+        matches!(self.rx_status.state, NodeState::Armed | NodeState::Running)
     }
 
     /// The plant's true state.
@@ -423,13 +445,42 @@ impl PlantNode {
         match self.rx.check_and_decode(&rx.frame, &mut self.stats) {
             Some(Decoded::Duty(d)) => {
                 self.good_duty = d.duty;
-                self.telemetry.abs_active = d.abs_active;
+                self.duty_abs = d.abs_active;
                 self.last_duty = Some(now.time());
             }
-            Some(Decoded::Status(s)) => self.telemetry.status = s,
-            Some(Decoded::TorqueCmd(t)) => self.telemetry.torque_cmd_nm = t.torque_nm,
+            Some(Decoded::Status(s)) => {
+                self.rx_status = s;
+                self.last_status = Some(now.time());
+            }
+            Some(Decoded::TorqueCmd(t)) => {
+                self.rx_torque = t.torque_nm;
+                self.last_torque = Some(now.time());
+            }
             _ => {}
         }
+    }
+
+    /// A logging frame (`ControllerStatus`, `ControllerTorque`, 10 ms) is
+    /// stale once this many of its cycles have passed without one.
+    pub const LOGGING_TIMEOUT_CYCLES: u32 = 3;
+
+    /// What the controller is doing as far as the plant can tell at `now`:
+    /// the ABS flags only while duty frames are fresh (`timed_out` false),
+    /// the logging frames only while younger than
+    /// [`Self::LOGGING_TIMEOUT_CYCLES`] cycles. A stale frame says nothing
+    /// about the present, so the record and the scores never count it.
+    fn refresh_telemetry(&mut self, now: Tick, timed_out: bool) {
+        let fresh = |t: Option<Duration>, cycle: Duration| {
+            t.is_some_and(|t| now.since(t) <= cycle * Self::LOGGING_TIMEOUT_CYCLES)
+        };
+        let duty_fresh = self.last_duty.is_some() && !timed_out;
+        self.telemetry.abs_active = if duty_fresh { self.duty_abs } else { Wheels::splat(false) };
+        self.telemetry.status = self.rx_status;
+        if !fresh(self.last_status, self.status_cycle) {
+            self.telemetry.status.abs_mode = Wheels::splat(false);
+        }
+        self.telemetry.torque_cmd_nm =
+            if fresh(self.last_torque, self.status_cycle) { self.rx_torque } else { Wheels::splat(0.0) };
     }
 
     /// Whether duty frames are overdue at tick `now`. Before the first
@@ -453,6 +504,7 @@ impl PlantNode {
             }
         }
         self.telemetry.duty_timed_out = timed_out;
+        self.refresh_telemetry(now, timed_out);
         // Scenario time counts only the ticks the plant has run.
         let t_s = self.elapsed_ticks as f64 * dt_s;
         let dt_s = if self.hold { 0.0 } else { dt_s };
