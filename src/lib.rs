@@ -27,6 +27,8 @@ pub mod hil;
 pub mod input;
 pub mod league;
 pub mod linux_can;
+#[allow(unsafe_code)] // socket, bind and recv of a netlink socket for link events; each has a SAFETY note
+pub mod linux_can_link;
 #[allow(unsafe_code)] // one recvmsg call for the control messages (timestamp, drop count); it has a SAFETY note
 pub mod linux_can_rx;
 pub mod log;

@@ -8,13 +8,16 @@
 //! - `ENOBUFS`/`EAGAIN` on write (txqueuelen full): retried a bounded number
 //!   of times without sleeping, then the frame is dropped and counted;
 //! - an interface that goes down (or away) is survived: the socket is closed
-//!   and reopened with exponential backoff, and the events are counted for
+//!   and reopened as soon as the kernel reports a link event (rtnetlink,
+//!   [`crate::linux_can_link`]), or else after a short backoff (10 ms
+//!   doubling to [`BACKOFF_MAX`], 50 ms), and the events are counted for
 //!   the caller to report. Nothing here allocates or formats after `open`:
 //!   the receive filter is kept as `setsockopt` bytes, and a failed reopen
 //!   is an OS error code (tests/alloc.rs and tests/vcan.rs count it).
 
 use crate::bus::{CanBus, Received};
 use crate::can::CanFrame;
+use crate::linux_can_link::LinkEvents;
 use crate::stats::SocketStats;
 use embedded_can::Frame as _;
 use socketcan::{CanAddr, CanSocket, Socket, SocketOptions};
@@ -51,8 +54,12 @@ pub enum SocketCanError {
 
 /// Writes retried this many times after ENOBUFS before the frame is dropped.
 pub const TX_RETRIES: u32 = 3;
-const BACKOFF_MIN: Duration = Duration::from_millis(50);
-const BACKOFF_MAX: Duration = Duration::from_secs(2);
+const BACKOFF_MIN: Duration = Duration::from_millis(10);
+/// Longest wait between two reopen attempts while the link stays down: the
+/// bound on recovery where no link event arrives (no netlink, or an event
+/// lost). A reopen attempt is a handful of system calls, so polling at
+/// 20 Hz costs nothing worth saving.
+pub const BACKOFF_MAX: Duration = Duration::from_millis(50);
 
 /// A SocketCAN endpoint.
 #[derive(Debug)]
@@ -69,6 +76,8 @@ pub struct SocketCanBus {
     worked: bool,
     backoff: Duration,
     retry_at: Option<Instant>,
+    /// The kernel's link events, which end a backoff at once.
+    links: Option<LinkEvents>,
     /// Counts.
     pub stats: SocketStats,
 }
@@ -147,12 +156,13 @@ impl SocketCanBus {
             worked: false,
             backoff: BACKOFF_MIN,
             retry_at: Some(Instant::now() + BACKOFF_MIN),
+            links: LinkEvents::open(),
             stats: SocketStats::default(),
         }
     }
 
-    /// Sets the first wait before a reopen (it doubles, up to two seconds,
-    /// while the link stays down). Zero retries on every send and receive.
+    /// Sets the first wait before a reopen (it doubles, up to
+    /// [`BACKOFF_MAX`], while the link stays down). Zero retries on every send and receive.
     pub fn set_backoff(&mut self, first: Duration) {
         self.backoff_min = first.min(BACKOFF_MAX);
         self.backoff = self.backoff_min;
@@ -185,12 +195,14 @@ impl SocketCanBus {
         self.retry_at = Some(Instant::now() + self.backoff);
     }
 
-    /// Reopens a closed socket once its backoff has passed.
+    /// Reopens a closed socket once its backoff has passed, or at once when
+    /// the kernel reported a link event since the last attempt.
     fn revive(&mut self) {
         if self.sock.is_some() {
             return;
         }
-        if self.retry_at.is_some_and(|t| Instant::now() < t) {
+        let event = self.links.as_mut().is_some_and(LinkEvents::changed);
+        if !event && self.retry_at.is_some_and(|t| Instant::now() < t) {
             return;
         }
         self.attempts += 1;

@@ -339,13 +339,35 @@ fn killing_the_controller_puts_the_plant_in_its_safe_state() {
     ctrl.wait_for("ABS active", |l| l.contains("abs [true"));
     ctrl.signal("-KILL");
     let _ = ctrl.finish();
-    plant.wait_for("duty timeout", |l| l.contains("duty timeout"));
+    // Lines the plant printed before the kill (a jitter spell can log a
+    // brief duty timeout too) are set aside: the next status line ("plant t
+    // 3.21 s ...", once a second) is later than the kill in plant time.
+    while let Ok(l) = plant.lines.try_recv() {
+        plant.seen.push(l);
+    }
+    let line = plant.wait_for("plant status", |l| l.contains("plant t "));
+    let after_kill_s: f64 = line.split("plant t ").nth(1).unwrap().split(' ').next().unwrap().parse().unwrap();
     let (out, err) = plant.finish();
     assert!(out.status.success() && !err.contains("panicked"), "{err}");
     let r = json(&out);
     assert!(r["duty_timeouts"].as_u64().unwrap() >= 1, "{r}");
     // The pedal-backup safe state still brings the vehicle to rest.
     assert_eq!(r["stopped"], true, "{r}");
+    // ABS time is what the controller did before it died, not the dead
+    // controller's last flags carried to the end of the stop.
+    let brake = r["brake_start_s"].as_f64().unwrap();
+    let stop_end = brake + r["stop_time_s"].as_f64().unwrap();
+    assert!(stop_end > after_kill_s + 2.0, "the stop went on after the kill: {r}");
+    for (w, t) in wheels(&r, "abs_active_time_s").iter().enumerate() {
+        assert!(
+            *t <= after_kill_s - brake,
+            "wheel {w}: {t} s of ABS, the controller died before {after_kill_s} s: {r}"
+        );
+    }
+    println!(
+        "controller killed before t = {after_kill_s} s; stop ended at {stop_end:.2} s; ABS s {:?}",
+        wheels(&r, "abs_active_time_s")
+    );
     let _ = std::fs::remove_file(sc);
 }
 
@@ -678,4 +700,42 @@ fn link_recovery_over_vcan_allocates_nothing() {
     assert!(attempts >= TICKS / 2, "only {attempts} reopen attempts while down");
     assert!(p.up && c.up && p.link_down_events >= 1 && p.reopens >= 1, "{p:?}");
     assert!(c.link_down_events >= 1 && c.reopens >= 1, "{c:?}");
+}
+
+#[test]
+fn after_a_link_flap_frames_flow_again_within_50_ticks() {
+    // The default backoff, as the node processes run. Recovery is measured
+    // in ticks of the loop (docs/hil.md, "Link recovery"): these ticks run
+    // unpaced, far faster than 1 ms each, so only the link event can end
+    // the wait this soon; the backoff, in wall time, bounds the rest.
+    assert!(abs_hil::linux_can::BACKOFF_MAX <= Duration::from_millis(50));
+    let (mut plant, mut ctrl) = on_vcan(false);
+    run(&mut plant, &mut ctrl, 0..WARM_UP, |_| {});
+    assert!(!ctrl.node.node.faults.any(), "{:?}", ctrl.node.node.faults);
+    set_link("down");
+    // Down long enough for both nodes to have seen it, and for the backoff
+    // to have grown: a few failed reopens each.
+    let mut k = WARM_UP;
+    while plant.bus.reopen_attempts() < 4 || ctrl.bus.reopen_attempts() < 4 || plant.bus.stats.up || ctrl.bus.stats.up {
+        run(&mut plant, &mut ctrl, k..k + 1, |_| {});
+        k += 1;
+        assert!(k < WARM_UP + 10_000_000, "the nodes never saw the link down");
+    }
+    assert!(ctrl.node.node.faults.any(), "sensors stale while the link is down");
+    let (p_rx, c_rx) = (plant.bus.stats.rx, ctrl.bus.stats.rx);
+    set_link("up");
+    let up_at = k;
+    while plant.bus.stats.rx == p_rx || ctrl.bus.stats.rx == c_rx || ctrl.node.node.faults.any() {
+        run(&mut plant, &mut ctrl, k..k + 1, |_| {});
+        k += 1;
+        assert!(
+            k - up_at <= 50,
+            "no recovery within 50 ticks of the link coming back: {:?} {:?}",
+            plant.bus.stats,
+            ctrl.bus.stats
+        );
+    }
+    println!("link flap: frames both ways and faults clear {} ticks after `ip link set up`", k - up_at);
+    let (p, c) = (plant.bus.stats, ctrl.bus.stats);
+    assert!(p.link_down_events >= 1 && p.reopens >= 1 && c.link_down_events >= 1 && c.reopens >= 1, "{p:?} {c:?}");
 }
