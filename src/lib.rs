@@ -39,6 +39,7 @@ pub mod metrics;
 pub mod node;
 pub mod output;
 pub mod plant;
+pub mod plausibility;
 pub mod plot;
 pub mod report;
 pub mod results;

@@ -12,11 +12,12 @@ use crate::can::codec::{
     self, ChassisMsg, Decoded, DutyMsg, EcbCurrentsMsg, Faults, NodeState, StatusMsg, WheelSpeedsMsg,
 };
 use crate::can::messages as m;
-use crate::can::{CanFrame, E2eReceiver, E2eSender, E2eStats};
+use crate::can::{CanFrame, E2eCheck, E2eReceiver, E2eSender, E2eStats};
 use crate::config::Config;
 use crate::control::{Controller, ControllerInputs, ControllerOutputs};
 use crate::plant::{DutyTimeoutAction, PlantSettings};
 use crate::plant::{Plant, PlantInputs, Truth};
+use crate::plausibility::{self as pl, RateGuard, Reference, Verdict};
 use crate::scenario::Scenario;
 use crate::time::Tick;
 use crate::wheel::Wheels;
@@ -79,12 +80,24 @@ pub struct RxStats {
     pub decode_errors: u64,
     /// Frames sent.
     pub sent: u64,
+    /// Frames that passed the CRC but whose values cannot be true
+    /// ([`crate::plausibility`]): dropped.
+    pub implausible: u64,
+    /// Frames beyond their identifier's cycle rate: a second sender or a
+    /// babbling node (flagged; each frame is still checked on its own).
+    pub too_fast: u64,
+    /// Frames with a valid CRC and a repeated or out-of-sequence counter
+    /// (interleaving counters of two senders, or a stuck one).
+    pub counter_anomalies: u64,
+    /// Logging frames (`ControllerStatus`, `ControllerTorque`) that the
+    /// controller cannot have sent (plant only): not recorded.
+    pub unexpected_sender: u64,
 }
 
 impl RxStats {
     /// All frames rejected.
     pub fn rejected(&self) -> u64 {
-        self.rejected_e2e + self.decode_errors
+        self.rejected_e2e + self.decode_errors + self.implausible + self.unexpected_sender
     }
 }
 
@@ -103,7 +116,10 @@ impl RxSet {
     }
 
     fn receiver(&mut self, id: embedded_can::Id) -> Option<&mut E2eReceiver> {
-        let id = crate::can::frame::raw_id(id);
+        self.receiver_raw(crate::can::frame::raw_id(id))
+    }
+
+    fn receiver_raw(&mut self, id: u32) -> Option<&mut E2eReceiver> {
         self.entries.iter_mut().find(|(rid, _)| *rid == id).and_then(|(_, rx)| rx.as_mut())
     }
 
@@ -180,6 +196,57 @@ pub struct ControllerNode {
     /// wheel speeds, currents, chassis.
     pub sensor_timeouts: [u64; 3],
     was_fresh: [bool; 3],
+    /// Per input (speeds, currents, chassis): frames dropped as implausible.
+    pub implausible: [u64; 3],
+    /// Per input: frames beyond the cycle rate (a second sender).
+    pub too_fast: [u64; 3],
+    /// Per input: valid-CRC frames with a repeated or out-of-sequence counter.
+    pub counter_anomalies: [u64; 3],
+    checks: InputChecks,
+}
+
+/// The controller's plausibility state for its three inputs.
+#[derive(Debug, Clone, Default)]
+struct InputChecks {
+    speeds: Reference<4>,
+    currents: Reference<4>,
+    chassis: Reference<2>,
+    rate: [RateGuard; 3],
+    /// Largest plausible coil current (the supply through the coil).
+    current_max_a: f64,
+    implausible_since_status: bool,
+    too_fast_since_status: bool,
+    anomalies_since_status: u32,
+}
+
+impl InputChecks {
+    fn reset(&mut self, input: usize) {
+        match input {
+            0 => self.speeds.reset(),
+            1 => self.currents.reset(),
+            _ => self.chassis.reset(),
+        }
+    }
+
+    /// The values of a decoded input frame against their reference.
+    fn verdict(&mut self, d: &Decoded, cycles: u8) -> Verdict {
+        match d {
+            Decoded::WheelSpeeds(s) => {
+                self.speeds.check(&s.speed_radps.0, cycles, &[pl::WHEEL_STEP_RADPS; 4], &[(0.0, f64::MAX); 4])
+            }
+            Decoded::EcbCurrents(c) => {
+                let range = (0.0, self.current_max_a + pl::CURRENT_MARGIN_A);
+                self.currents.check(&c.current_a.0, cycles, &[pl::CURRENT_STEP_A; 4], &[range; 4])
+            }
+            Decoded::Chassis(c) => self.chassis.check(
+                &[c.long_accel_mps2, c.pedal],
+                cycles,
+                &[pl::ACCEL_STEP_MPS2, pl::PEDAL_STEP],
+                &[(-pl::ACCEL_MAX_MPS2, pl::ACCEL_MAX_MPS2), (0.0, 1.0005)],
+            ),
+            _ => Verdict::Plausible,
+        }
+    }
 }
 
 /// The controller's inputs, in the order of its per-input counters.
@@ -208,6 +275,14 @@ impl ControllerNode {
             newest_sensor_timestamp: None,
             sensor_timeouts: [0; 3],
             was_fresh: [false; 3],
+            implausible: [0; 3],
+            too_fast: [0; 3],
+            counter_anomalies: [0; 3],
+            checks: InputChecks {
+                current_max_a: cfg.controller.actuator.supply_voltage_v
+                    / cfg.controller.actuator.coil_resistance_ohm.max(1e-6),
+                ..InputChecks::default()
+            },
         }
     }
 
@@ -221,11 +296,21 @@ impl ControllerNode {
         CONTROLLER_INPUTS.map(|id| self.rx.e2e_stats(id))
     }
 
-    /// Feeds one received frame in tick `now`.
+    /// Feeds one received frame in tick `now`. An input frame is checked,
+    /// in order: its rate (a second sender is flagged), its CRC, its values
+    /// against the physics since the last accepted one (an implausible frame
+    /// is dropped and its counter check undone), then its counter.
     pub fn on_frame(&mut self, rx: &Received, now: Tick) {
-        let rejected_before = self.stats.rejected_e2e;
-        let decoded = self.rx.check_and_decode(&rx.frame, &mut self.stats);
-        self.e2e_rejects_since_status += self.stats.rejected_e2e - rejected_before;
+        let id = crate::can::frame::raw_id(embedded_can::Frame::id(&rx.frame));
+        let decoded = match CONTROLLER_INPUTS.iter().position(|i| crate::can::frame::raw_id(*i) == id) {
+            Some(input) => self.check_input(input, rx, now),
+            None => {
+                let rejected_before = self.stats.rejected_e2e;
+                let d = self.rx.check_and_decode(&rx.frame, &mut self.stats);
+                self.e2e_rejects_since_status += self.stats.rejected_e2e - rejected_before;
+                d
+            }
+        };
         let fresh = Freshness { last: Some(now.time()) };
         match decoded {
             Some(Decoded::WheelSpeeds(s)) => self.speeds = (fresh, s),
@@ -234,6 +319,66 @@ impl ControllerNode {
             _ => return,
         }
         self.newest_sensor_timestamp = Some(rx.timestamp);
+    }
+
+    /// The checks of one input frame (`input` indexes [`CONTROLLER_INPUTS`]);
+    /// the decoded frame if it may be used.
+    fn check_input(&mut self, input: usize, rx: &Received, now: Tick) -> Option<Decoded> {
+        self.stats.received += 1;
+        let cycle_s = cycle_of(CONTROLLER_INPUTS[input]).as_secs_f64();
+        if !self.checks.rate[input].admit(now.time().as_secs_f64(), cycle_s) {
+            self.too_fast[input] += 1;
+            self.stats.too_fast += 1;
+            self.checks.too_fast_since_status = true;
+        }
+        let id = crate::can::frame::raw_id(embedded_can::Frame::id(&rx.frame));
+        let data = embedded_can::Frame::data(&rx.frame);
+        let e2e = self.rx.receiver_raw(id)?;
+        let before = e2e.seq();
+        let outcome = e2e.check(data);
+        let e2e_reject = |node: &mut Self| {
+            node.stats.rejected_e2e += 1;
+            node.e2e_rejects_since_status += 1;
+        };
+        if matches!(outcome, E2eCheck::WrongCrc { .. } | E2eCheck::InvalidCounter(_)) {
+            e2e_reject(self);
+            return None;
+        }
+        let decoded = match codec::decode(&rx.frame) {
+            Ok(d) => d,
+            Err(_) => {
+                self.stats.decode_errors += 1;
+                return None;
+            }
+        };
+        let cycles = match outcome {
+            E2eCheck::OkSomeLost { lost } => lost.saturating_add(1),
+            _ => 1,
+        };
+        match self.checks.verdict(&decoded, cycles) {
+            Verdict::Implausible => {
+                if let Some(e2e) = self.rx.receiver_raw(id) {
+                    e2e.undo(before, outcome);
+                }
+                self.implausible[input] += 1;
+                self.stats.implausible += 1;
+                self.checks.implausible_since_status = true;
+                return None;
+            }
+            Verdict::Acquiring | Verdict::Plausible if !outcome.accepted() => {
+                // A valid CRC and plausible values on a repeated or
+                // out-of-sequence counter: a stuck sender, lost frames, or
+                // two senders' counters interleaving.
+                self.counter_anomalies[input] += 1;
+                self.stats.counter_anomalies += 1;
+                self.checks.anomalies_since_status += 1;
+                e2e_reject(self);
+                return None;
+            }
+            Verdict::Acquiring => return None,
+            Verdict::Plausible => {}
+        }
+        Some(decoded)
     }
 
     /// Input freshness: counts each input going stale (and resynchronises
@@ -247,6 +392,9 @@ impl ControllerNode {
                 if let Some(rx) = self.rx.receiver(id) {
                     rx.resync();
                 }
+                // Its next values are checked against each other, not
+                // against values from before the gap.
+                self.checks.reset(i);
             }
             self.was_fresh[i] = ok[i];
         }
@@ -273,6 +421,10 @@ impl ControllerNode {
             accel: !chassis_ok,
             all_wheels: !speeds_ok,
             e2e: self.e2e_rejects_since_status > 0,
+            implausible: self.checks.implausible_since_status,
+            // One counter anomaly is a burst of lost frames; interleaving
+            // counters give one per frame of the second sender.
+            second_sender: self.checks.too_fast_since_status || self.checks.anomalies_since_status >= 2,
         };
         if self.faults.any() {
             self.degraded_ticks += 1;
@@ -295,6 +447,9 @@ impl ControllerNode {
             out.push(codec::encode_status(&self.status()));
             out.push(codec::encode_torque_cmd(&codec::TorqueCmdMsg { torque_nm: self.last.torque_cmd_nm }));
             self.e2e_rejects_since_status = 0;
+            self.checks.implausible_since_status = false;
+            self.checks.too_fast_since_status = false;
+            self.checks.anomalies_since_status = 0;
         }
         self.stats.sent += out.len() as u64;
     }
@@ -323,6 +478,9 @@ impl ControllerNode {
         self.stats.sent += out.len() as u64;
     }
 }
+
+/// How long after its status frame the controller's torque frame may come.
+const PAIRING_TICK: Duration = Duration::from_millis(1);
 
 /// What the plant node saw of the controller, for recording.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -357,8 +515,14 @@ pub struct PlantNode {
     tx_chassis: E2eSender,
     last_duty: Option<Duration>,
     good_duty: Wheels<f64>,
-    /// ABS flags of the last accepted duty frame (whether fresh or not).
+    /// ABS flags of the last accepted duty frame (whether fresh or not),
+    /// and of the one before.
     duty_abs: Wheels<bool>,
+    prev_duty_abs: Wheels<bool>,
+    /// A status frame was accepted and its torque frame has not come yet.
+    torque_due: bool,
+    /// Rates of the duty, status and torque frames.
+    rate: [RateGuard; 3],
     /// Tick times of the last accepted `ControllerStatus` and
     /// `ControllerTorque` frames.
     last_status: Option<Duration>,
@@ -405,6 +569,9 @@ impl PlantNode {
             last_duty: None,
             good_duty: Wheels::splat(0.0),
             duty_abs: Wheels::splat(false),
+            prev_duty_abs: Wheels::splat(false),
+            torque_due: false,
+            rate: [RateGuard::default(); 3],
             last_status: None,
             last_torque: None,
             rx_status: StatusMsg::default(),
@@ -442,22 +609,87 @@ impl PlantNode {
 
     /// Feeds one received frame in tick `now`.
     pub fn on_frame(&mut self, rx: &Received, now: Tick) {
-        match self.rx.check_and_decode(&rx.frame, &mut self.stats) {
-            Some(Decoded::Duty(d)) => {
+        let id = crate::can::frame::raw_id(embedded_can::Frame::id(&rx.frame));
+        let t_s = now.time().as_secs_f64();
+        if id == crate::can::frame::raw_id(m::PwmDuty::MESSAGE_ID) {
+            if !self.rate[0].admit(t_s, cycle_of(m::PwmDuty::MESSAGE_ID).as_secs_f64()) {
+                self.stats.too_fast += 1;
+            }
+            if let Some(d) = self.check_duty(rx) {
+                self.prev_duty_abs = self.duty_abs;
                 self.good_duty = d.duty;
                 self.duty_abs = d.abs_active;
                 self.last_duty = Some(now.time());
             }
+            return;
+        }
+        let logging_cycle_s = self.status_cycle.as_secs_f64();
+        match self.rx.check_and_decode(&rx.frame, &mut self.stats) {
             Some(Decoded::Status(s)) => {
-                self.rx_status = s;
-                self.last_status = Some(now.time());
+                let in_rate = self.rate[1].admit(t_s, logging_cycle_s);
+                if in_rate && self.status_fits_duty(&s, now) {
+                    self.rx_status = s;
+                    self.last_status = Some(now.time());
+                    self.torque_due = true;
+                } else {
+                    self.stats.unexpected_sender += 1;
+                }
             }
             Some(Decoded::TorqueCmd(t)) => {
-                self.rx_torque = t.torque_nm;
-                self.last_torque = Some(now.time());
+                let in_rate = self.rate[2].admit(t_s, logging_cycle_s);
+                // The controller sends its torque frame right after its
+                // status frame, once per status frame.
+                let paired = self.torque_due && self.last_status.is_some_and(|st| now.since(st) <= 2 * PAIRING_TICK);
+                if in_rate && paired {
+                    self.rx_torque = t.torque_nm;
+                    self.last_torque = Some(now.time());
+                    self.torque_due = false;
+                } else {
+                    self.stats.unexpected_sender += 1;
+                }
             }
             _ => {}
         }
+    }
+
+    /// E2E and range check of a duty frame: a duty above 100 % cannot have
+    /// been commanded (the 10-bit signal holds up to 102.3 %); such a frame
+    /// is dropped and its counter check undone.
+    fn check_duty(&mut self, rx: &Received) -> Option<DutyMsg> {
+        let e2e = self.rx.receiver(m::PwmDuty::MESSAGE_ID)?;
+        self.stats.received += 1;
+        let before = e2e.seq();
+        let outcome = e2e.check(embedded_can::Frame::data(&rx.frame));
+        if matches!(outcome, E2eCheck::WrongCrc { .. } | E2eCheck::InvalidCounter(_)) {
+            self.stats.rejected_e2e += 1;
+            return None;
+        }
+        let Ok(Decoded::Duty(d)) = codec::decode(&rx.frame) else {
+            self.stats.decode_errors += 1;
+            return None;
+        };
+        if d.duty.iter().any(|x| !(0.0..=1.0 + 1e-6).contains(x)) {
+            e2e.undo(before, outcome);
+            self.stats.implausible += 1;
+            return None;
+        }
+        if !outcome.accepted() {
+            self.stats.counter_anomalies += 1;
+            self.stats.rejected_e2e += 1;
+            return None;
+        }
+        Some(d)
+    }
+
+    /// Whether a `ControllerStatus` frame agrees with the duty frames the
+    /// controller is sending: while they are fresh, it says Running (or
+    /// SafeStop), with the ABS mode of the newest or the one before.
+    /// Another node's status frame would not.
+    fn status_fits_duty(&self, s: &StatusMsg, now: Tick) -> bool {
+        let duty_fresh = self.last_duty.is_some() && !self.duty_timed_out(now);
+        !duty_fresh
+            || (matches!(s.state, NodeState::Running | NodeState::SafeStop)
+                && (s.abs_mode == self.duty_abs || s.abs_mode == self.prev_duty_abs))
     }
 
     /// A logging frame (`ControllerStatus`, `ControllerTorque`, 10 ms) is

@@ -195,6 +195,21 @@ pub struct NodeRunStats {
     /// Controller: ticks with any fault flag.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub degraded_ticks: Option<u64>,
+    /// Controller: frames dropped as implausible, per input (speeds,
+    /// currents, chassis); plant: duty frames out of range.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub implausible: Option<[u64; 3]>,
+    /// Frames beyond their identifier's cycle rate (a second sender), per
+    /// input (controller) or of the duty (plant, first entry).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub too_fast: Option<[u64; 3]>,
+    /// Valid-CRC frames with a repeated or out-of-sequence counter, per input.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub counter_anomalies: Option<[u64; 3]>,
+    /// Plant: `ControllerStatus`/`ControllerTorque` frames the controller
+    /// cannot have sent (not recorded).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub unexpected_sender: Option<u64>,
     /// Plant: duty timeouts (safe state entered).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub duty_timeouts: Option<u64>,
@@ -237,6 +252,15 @@ impl NodeRunStats {
                 "  faults                sensor timeouts speeds/currents/chassis {}/{}/{}, {} degraded ticks\n",
                 t[0], t[1], t[2], d
             );
+        }
+        if let (Some(i), Some(f), Some(c)) = (self.implausible, self.too_fast, self.counter_anomalies) {
+            s += &format!(
+                "  plausibility          implausible {}/{}/{}, too fast {}/{}/{}, counter anomalies {}/{}/{}\n",
+                i[0], i[1], i[2], f[0], f[1], f[2], c[0], c[1], c[2]
+            );
+        }
+        if let Some(u) = self.unexpected_sender {
+            s += &format!("  plausibility          {u} logging frames from an unexpected sender\n");
         }
         if let Some(d) = self.duty_timeouts {
             s += &format!("  faults                {d} duty timeouts\n");

@@ -78,6 +78,8 @@ fn logging_frames_round_trip() {
             accel: k == 2,
             all_wheels: true,
             e2e: k == 1,
+            implausible: k == 2,
+            second_sender: k != 1,
         };
         let st = StatusMsg {
             abs_mode: Wheels([k == 0, true, false, k == 2]),

@@ -739,3 +739,60 @@ fn after_a_link_flap_frames_flow_again_within_50_ticks() {
     let (p, c) = (plant.bus.stats, ctrl.bus.stats);
     assert!(p.link_down_events >= 1 && p.reopens >= 1 && c.link_down_events >= 1 && c.reopens >= 1, "{p:?} {c:?}");
 }
+
+// ---- Frames that pass E2E but cannot be true (issue 10 item 2) ----
+
+/// A `bench` wet-jennite stop over vcan; with `flood_gap_ms`, `cangen`
+/// sends random 8-byte frames on 0x100 (WheelSpeeds) the whole time.
+fn bench_stop(flood_gap_ms: Option<&str>) -> serde_json::Value {
+    let mut flood = flood_gap_ms.map(|gap| {
+        Command::new("cangen")
+            .args([IFACE, "-I", "100", "-L", "8", "-D", "r", "-g", gap])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("cangen (can-utils)")
+    });
+    let out =
+        Command::new(BIN).args(["bench", "--iface", IFACE, "--scenario", "wet-jennite", "--json"]).output().unwrap();
+    if let Some(f) = flood.as_mut() {
+        let _ = f.kill();
+        let _ = f.wait();
+    }
+    assert!(out.status.success(), "bench failed: {}", String::from_utf8_lossy(&out.stderr));
+    json(&out)
+}
+
+#[test]
+fn a_random_flood_on_wheel_speeds_changes_the_stop_by_less_than_5_percent_and_locks_no_wheel() {
+    require_vcan();
+    let clean = bench_stop(None);
+    let d0 = clean["stopping_distance_m"].as_f64().unwrap();
+    // A second sender at the sensors' own 1 kHz. (An unpaced `-g 0` flood in
+    // the emulated guest starves the node threads of CPU and overflows their
+    // socket buffers, so genuine frames are lost: a denial of service, not
+    // a plausibility question; see docs/hil.md.)
+    for gap in ["1"] {
+        let r = bench_stop(Some(gap));
+        let d = r["stopping_distance_m"].as_f64().unwrap();
+        let c = &r["hil"]["controller"];
+        println!(
+            "flood cangen -g {gap} on 0x100: {d:.2} m against {d0:.2} m without ({:+.2} %); lock s {:?}; \
+             controller: rejected by E2E {}, implausible {}, too fast {}, counter anomalies {}",
+            (d / d0 - 1.0) * 100.0,
+            wheels(&r, "lock_time_s"),
+            c["rejected_e2e"],
+            c["implausible"],
+            c["too_fast"],
+            c["counter_anomalies"],
+        );
+        assert_eq!(r["stopped"], true, "{r}");
+        assert!((d / d0 - 1.0).abs() < 0.05, "flood -g {gap}: {d} m against {d0} m");
+        for (w, t) in wheels(&r, "lock_time_s").iter().enumerate() {
+            assert!(*t <= 0.1, "flood -g {gap}: wheel {w} locked {t} s");
+        }
+        // The flood reached the controller, and was seen for what it is.
+        assert!(c["rejected_e2e"].as_u64().unwrap() > 100, "{c}");
+        assert!(c["too_fast"][0].as_u64().unwrap() > 0, "a second sender on 0x100: {c}");
+    }
+}

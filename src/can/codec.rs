@@ -60,12 +60,24 @@ pub struct Faults {
     pub all_wheels: bool,
     /// Any E2E rejection in the last status period.
     pub e2e: bool,
+    /// A sensor frame that passed E2E but cannot be true (plausibility) in
+    /// the last status period.
+    pub implausible: bool,
+    /// A second sender on a sensor identifier (frames faster than the cycle,
+    /// interleaving counters) in the last status period.
+    pub second_sender: bool,
 }
 
 impl Faults {
     /// Whether any flag is set.
     pub fn any(&self) -> bool {
-        self.wheel.iter().any(|b| *b) || self.pedal || self.accel || self.all_wheels || self.e2e
+        self.wheel.iter().any(|b| *b)
+            || self.pedal
+            || self.accel
+            || self.all_wheels
+            || self.e2e
+            || self.implausible
+            || self.second_sender
     }
 }
 
@@ -275,6 +287,8 @@ pub fn encode_status(msg: &StatusMsg) -> CanFrame {
     f.set_fault_accel_raw_val(u8::from(fa.accel));
     f.set_fault_all_wheels_raw_val(u8::from(fa.all_wheels));
     f.set_fault_e2e_raw_val(u8::from(fa.e2e));
+    f.set_fault_implausible_raw_val(u8::from(fa.implausible));
+    f.set_fault_second_sender_raw_val(u8::from(fa.second_sender));
     f.set_est_speed_raw_val(raw_u!(s::CONTROLLER_STATUS_EST_SPEED, msg.est_speed_mps));
     let [sfl, sfr, srl, srr] = msg.slip.0;
     f.set_slip_fl_raw_val(raw_u!(s::CONTROLLER_STATUS_SLIP_FL, sfl));
@@ -366,6 +380,8 @@ pub fn decode(frame: &CanFrame) -> Result<Decoded, CodecError> {
                 accel: f.fault_accel(),
                 all_wheels: f.fault_all_wheels(),
                 e2e: f.fault_e2e(),
+                implausible: f.fault_implausible(),
+                second_sender: f.fault_second_sender(),
             },
             est_speed_mps: f64::from(f.est_speed()),
             slip: wheels([f.slip_fl(), f.slip_fr(), f.slip_rl(), f.slip_rr()]),

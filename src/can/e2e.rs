@@ -94,6 +94,9 @@ pub struct E2eStats {
     pub repeated: u64,
     /// Frames dropped for a counter jump beyond the allowed gap.
     pub sequence_errors: u64,
+    /// Frames whose check was undone ([`E2eReceiver::undo`]): they passed
+    /// or failed the counter check but their values could not be true.
+    pub implausible: u64,
 }
 
 impl E2eStats {
@@ -114,7 +117,43 @@ pub struct E2eReceiver {
     pub stats: E2eStats,
 }
 
+/// A receiver's counter state, to undo a check ([`E2eReceiver::undo`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct E2eSeq {
+    last: Option<u8>,
+    any_gap: bool,
+}
+
 impl E2eReceiver {
+    /// The counter state now, before a check that may be undone.
+    pub fn seq(&self) -> E2eSeq {
+        E2eSeq { last: self.last, any_gap: self.any_gap }
+    }
+
+    /// Undoes the check that gave `outcome` from state `before`: a frame
+    /// that passed the CRC but whose values cannot be true (a forged or
+    /// random frame) must neither move the counter nor resynchronise it,
+    /// or the genuine sender's next frame would fail the sequence check.
+    /// Its count moves to `implausible`.
+    pub fn undo(&mut self, before: E2eSeq, outcome: E2eCheck) {
+        self.last = before.last;
+        self.any_gap = before.any_gap;
+        let s = &mut self.stats;
+        match outcome {
+            E2eCheck::Ok => s.accepted = s.accepted.saturating_sub(1),
+            E2eCheck::OkSomeLost { lost } => {
+                s.accepted = s.accepted.saturating_sub(1);
+                s.lost = s.lost.saturating_sub(u64::from(lost));
+            }
+            E2eCheck::WrongCrc { .. } => s.crc_errors = s.crc_errors.saturating_sub(1),
+            E2eCheck::Repeated => s.repeated = s.repeated.saturating_sub(1),
+            E2eCheck::WrongSequence { .. } | E2eCheck::InvalidCounter(_) => {
+                s.sequence_errors = s.sequence_errors.saturating_sub(1)
+            }
+        }
+        s.implausible += 1;
+    }
+
     /// A receiver that accepts counter gaps of up to `max_delta` (1 = no
     /// frame may be lost).
     pub fn new(data_id: u16, max_delta: u8) -> Self {
@@ -235,7 +274,10 @@ mod tests {
         assert!(matches!(rx.check(&protected(0x1101, 3)), E2eCheck::WrongCrc { .. }));
         assert_eq!(rx.check(&protected(0x1100, 9)), E2eCheck::WrongSequence { expected: 3, received: 9 });
         assert_eq!(rx.check(&protected(0x1100, 10)), E2eCheck::Ok);
-        assert_eq!(rx.stats, E2eStats { accepted: 4, lost: 1, crc_errors: 2, repeated: 1, sequence_errors: 1 });
+        assert_eq!(
+            rx.stats,
+            E2eStats { accepted: 4, lost: 1, crc_errors: 2, repeated: 1, sequence_errors: 1, implausible: 0 }
+        );
         assert_eq!(rx.stats.rejected(), 4);
     }
 

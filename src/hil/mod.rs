@@ -153,13 +153,24 @@ fn controller_stats<B: CanBus>(o: &NodeOptions, f: &Finished<ControllerRt, B>, h
         sensor_to_duty_latency: Some(h.latency.percentiles()),
         sensor_timeouts: Some(node.sensor_timeouts),
         degraded_ticks: Some(node.degraded_ticks),
+        implausible: Some(node.implausible),
+        too_fast: Some(node.too_fast),
+        counter_anomalies: Some(node.counter_anomalies),
         ..node_stats(o, f, &node.stats, h)
     }
 }
 
 fn plant_stats<B: CanBus>(o: &NodeOptions, f: &Finished<PlantRt, B>, h: &Histograms) -> NodeRunStats {
     let node = &f.node.node;
-    NodeRunStats { duty_timeouts: Some(node.duty_timeouts), ..node_stats(o, f, &node.stats, h) }
+    let st = &node.stats;
+    NodeRunStats {
+        duty_timeouts: Some(node.duty_timeouts),
+        implausible: Some([st.implausible, 0, 0]),
+        too_fast: Some([st.too_fast, 0, 0]),
+        counter_anomalies: Some([st.counter_anomalies, 0, 0]),
+        unexpected_sender: Some(st.unexpected_sender),
+        ..node_stats(o, f, st, h)
+    }
 }
 
 /// The summary of a controller run (`abs-hil controller`).

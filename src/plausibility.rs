@@ -1,0 +1,169 @@
+//! Plausibility of received signals: frames that pass E2E but cannot be
+//! true, and signs of a second sender on an identifier.
+//!
+//! An 8-bit CRC and a 4-bit counter let one random frame in about 1300
+//! through (1/256 for the CRC, then the counter gap), so a flood of random
+//! data on a sensor identifier gets frames accepted every second. What
+//! production ABS ECUs add is a check of each value against what physics
+//! allows since the last accepted one:
+//!
+//! - a wheel speed changes by at most [`WHEEL_STEP_RADPS`] per cycle;
+//! - a coil current by at most [`CURRENT_STEP_A`] per cycle, and never beyond
+//!   what the supply can drive through the coil;
+//! - the accelerometer by at most [`ACCEL_STEP_MPS2`] per cycle, within
+//!   [`ACCEL_MAX_MPS2`];
+//! - the pedal by at most [`PEDAL_STEP`] per cycle, within 0..1;
+//! - the plant's duty command within 0..100 %.
+//!
+//! The "cycles" are those the E2E alive counter says passed (1 plus the
+//! frames it counts lost), so bunched arrivals on a jittery host do not
+//! shrink the window. The limits are about 1.5 times the largest change
+//! seen in every case of `compare --set all` with every controller, sensor
+//! noise 3x and 2 ms bus latency included (measured: 13.2 rad/s, 1.9 A,
+//! 8.3 m/s^2, 0.02 pedal per cycle), and far below what random data gives.
+//! After a message has timed out, its reference is reacquired from two
+//! consecutive frames that agree with each other; until then nothing is
+//! used. (The first frame of a run is taken as the reference.)
+//!
+//! Second senders: a [`RateGuard`] per identifier lets frames through at
+//! one per cycle with a burst of [`RATE_BURST`]; more means another node
+//! sends on the identifier (or one babbles).
+
+/// Largest plausible change of a wheel speed reading in one 1 ms cycle.
+pub const WHEEL_STEP_RADPS: f64 = 20.0;
+/// Largest plausible change of a coil current reading in one cycle.
+pub const CURRENT_STEP_A: f64 = 4.0;
+/// Margin over the supply's current (V / R) for a current reading.
+pub const CURRENT_MARGIN_A: f64 = 2.0;
+/// Largest plausible change of the accelerometer reading in one cycle (a
+/// friction step from ice to dry asphalt changes it by about 8 m/s^2).
+pub const ACCEL_STEP_MPS2: f64 = 15.0;
+/// Largest plausible longitudinal acceleration, either sign (2 g).
+pub const ACCEL_MAX_MPS2: f64 = 19.6;
+/// Largest plausible change of the pedal reading in one cycle (full travel
+/// in 10 ms).
+pub const PEDAL_STEP: f64 = 0.1;
+/// Frames of one identifier that may arrive in a burst above its cycle
+/// rate (arrivals bunch when a receiver wakes late).
+pub const RATE_BURST: f64 = 8.0;
+
+/// The verdict on one frame's values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    /// Consistent with the reference: use it.
+    Plausible,
+    /// Cannot be true given the reference: drop it.
+    Implausible,
+    /// No reference yet: kept as the candidate, not used.
+    Acquiring,
+}
+
+/// The last accepted values of one message, the reference its next frame
+/// is checked against.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Reference<const N: usize> {
+    accepted: Option<[f64; N]>,
+    candidate: Option<[f64; N]>,
+    /// Set once the message has timed out: from then on a reference is
+    /// acquired from two agreeing frames. The very first frame of a run is
+    /// taken as it comes (the start of a run is as it always was, and a
+    /// forged first frame is undone by the timeout it causes).
+    strict: bool,
+}
+
+impl<const N: usize> Reference<N> {
+    /// Checks `values` against the reference, `cycles` after it, with the
+    /// largest change per cycle of each value in `step` and each value's
+    /// absolute range in `range`; updates the reference with a plausible
+    /// frame.
+    pub fn check(&mut self, values: &[f64; N], cycles: u8, step: &[f64; N], range: &[(f64, f64); N]) -> Verdict {
+        if values.iter().zip(range).any(|(v, (lo, hi))| !(v.is_finite() && v >= lo && v <= hi)) {
+            return Verdict::Implausible;
+        }
+        let n = f64::from(cycles.max(1));
+        let near = |r: &[f64; N]| values.iter().zip(r).zip(step).all(|((v, r), s)| (v - r).abs() <= s * n);
+        match (self.accepted, self.candidate) {
+            (Some(r), _) if near(&r) => {}
+            (Some(_), _) => return Verdict::Implausible,
+            (None, Some(c)) if near(&c) => {}
+            (None, _) if !self.strict => {}
+            (None, _) => {
+                self.candidate = Some(*values);
+                return Verdict::Acquiring;
+            }
+        }
+        self.accepted = Some(*values);
+        self.candidate = None;
+        Verdict::Plausible
+    }
+
+    /// Forgets the reference (its message timed out: the next values are
+    /// checked only against each other).
+    pub fn reset(&mut self) {
+        *self = Self { accepted: None, candidate: None, strict: true };
+    }
+
+    /// Whether a reference is held.
+    pub fn acquired(&self) -> bool {
+        self.accepted.is_some()
+    }
+}
+
+/// Frames of one identifier against its cycle time: a token bucket that
+/// fills at one frame per cycle up to [`RATE_BURST`].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RateGuard {
+    tokens: f64,
+    last_s: Option<f64>,
+}
+
+impl RateGuard {
+    /// A frame arrived at `now_s` for a message of cycle `cycle_s`: whether
+    /// it fits the rate (false: too fast for one sender).
+    pub fn admit(&mut self, now_s: f64, cycle_s: f64) -> bool {
+        let refill = self.last_s.map_or(RATE_BURST, |t| (now_s - t) / cycle_s.max(1e-6));
+        self.tokens = (self.tokens + refill.max(0.0)).min(RATE_BURST);
+        self.last_s = Some(now_s);
+        if self.tokens >= 1.0 {
+            self.tokens -= 1.0;
+            true
+        } else {
+            false
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_reference_is_acquired_from_two_agreeing_frames_and_rejects_jumps() {
+        let mut r = Reference::<2>::default();
+        r.reset();
+        let step = [1.0, 1.0];
+        assert_eq!(r.check(&[10.0, 10.0], 1, &step, &[(0.0, 100.0); 2]), Verdict::Acquiring);
+        // A random frame replaces the candidate; two agreeing frames win.
+        assert_eq!(r.check(&[90.0, 3.0], 1, &step, &[(0.0, 100.0); 2]), Verdict::Acquiring);
+        assert_eq!(r.check(&[10.5, 10.0], 1, &step, &[(0.0, 100.0); 2]), Verdict::Acquiring);
+        assert_eq!(r.check(&[11.0, 10.5], 1, &step, &[(0.0, 100.0); 2]), Verdict::Plausible);
+        assert_eq!(r.check(&[50.0, 10.5], 1, &step, &[(0.0, 100.0); 2]), Verdict::Implausible);
+        // Two cycles allow twice the step; the range is absolute.
+        assert_eq!(r.check(&[12.9, 10.5], 2, &step, &[(0.0, 100.0); 2]), Verdict::Plausible);
+        assert_eq!(r.check(&[12.9, f64::NAN], 1, &step, &[(0.0, 100.0); 2]), Verdict::Implausible);
+        assert_eq!(r.check(&[12.9, -1.0], 1, &step, &[(0.0, 100.0); 2]), Verdict::Implausible);
+    }
+
+    #[test]
+    fn the_rate_guard_passes_one_frame_per_cycle_with_a_burst() {
+        let mut g = RateGuard::default();
+        // Steady 1 ms frames, and a bunch of 8 after a late wake-up.
+        for k in 0..100 {
+            assert!(g.admit(f64::from(k) * 1e-3, 1e-3));
+        }
+        assert!((0..8).all(|_| g.admit(0.108, 1e-3)));
+        // A second sender at the same rate runs the bucket dry.
+        let admitted = (0..200).filter(|k| g.admit(0.2 + f64::from(*k / 2) * 1e-3, 1e-3)).count();
+        assert!(admitted < 120, "{admitted}");
+    }
+}

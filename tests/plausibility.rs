@@ -1,0 +1,189 @@
+#![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
+//! Issue 10 item 2 in process: frames that pass E2E but cannot be true,
+//! second senders and unexpected senders are flagged and not trusted, and
+//! no check fires on a legitimate stop.
+
+use abs_hil::bus::{CanBus, Received, VirtualBus};
+use abs_hil::can::codec::{self, Decoded, StatusMsg};
+use abs_hil::can::{CanFrame, E2eSender};
+use abs_hil::config::{Config, ControllerKind};
+use abs_hil::matrix::SetName;
+use abs_hil::node::{ControllerNode, Outbox, PlantNode};
+use abs_hil::scenario::Scenario;
+use abs_hil::time::Tick;
+use abs_hil::wheel::Wheels;
+use embedded_can::Frame as _;
+use std::time::Duration;
+
+/// Both nodes on a virtual bus, tick by tick, with `inject(tick)` frames
+/// delivered to the controller (before the plant's) and `to_plant(tick)`
+/// frames to the plant; calls `each` after every tick.
+#[allow(clippy::too_many_arguments)]
+fn drive(
+    cfg: &Config,
+    sc: &Scenario,
+    ticks: u64,
+    mut inject: impl FnMut(u64) -> Vec<CanFrame>,
+    mut to_plant: impl FnMut(u64) -> Vec<CanFrame>,
+    mut each: impl FnMut(u64, &PlantNode, &ControllerNode, &Outbox),
+) -> (PlantNode, ControllerNode) {
+    let links = cfg.bus.clone();
+    let bus = VirtualBus::seeded(7);
+    let mut pp = bus.port_with(links.sensor_link());
+    let mut cp = bus.port_with(links.command_link());
+    let mut plant = PlantNode::new(cfg, sc, 1);
+    let mut ctrl = ControllerNode::new(cfg);
+    let mut out = Outbox::default();
+    for k in 0..ticks {
+        let now = Tick::at_1khz(k);
+        let stamp = Duration::from_millis(k);
+        for frame in to_plant(k) {
+            plant.on_frame(&Received { frame, timestamp: stamp }, now);
+        }
+        while let Ok(Some(rx)) = pp.try_recv() {
+            plant.on_frame(&rx, now);
+        }
+        plant.tick(now, &mut out);
+        for f in out.iter() {
+            pp.send(f).unwrap();
+        }
+        for frame in inject(k) {
+            ctrl.on_frame(&Received { frame, timestamp: stamp }, now);
+        }
+        while let Ok(Some(rx)) = cp.try_recv() {
+            ctrl.on_frame(&rx, now);
+        }
+        ctrl.tick(now, &mut out);
+        for f in out.iter() {
+            cp.send(f).unwrap();
+        }
+        each(k, &plant, &ctrl, &out);
+        if plant.truth().stopped {
+            break;
+        }
+        bus.advance_ms();
+    }
+    (plant, ctrl)
+}
+
+fn status_of(out: &Outbox) -> Option<StatusMsg> {
+    out.iter().find_map(|f| match codec::decode(f) {
+        Ok(Decoded::Status(s)) => Some(s),
+        _ => None,
+    })
+}
+
+#[test]
+fn no_check_fires_on_any_legitimate_stop_of_compare_set_all() {
+    for kind in [ControllerKind::Smc, ControllerKind::None, ControllerKind::BangBang, ControllerKind::SmcAdaptive] {
+        for case in SetName::All.cases() {
+            let mut cfg = case.config(&Config::default());
+            cfg.controller.abs.kind = kind;
+            let ticks = (case.scenario.max_time_s * 1000.0) as u64;
+            let (p, c) = drive(&cfg, &case.scenario, ticks, |_| vec![], |_| vec![], |_, _, _, _| {});
+            let who = format!("{} {}", case.name, kind.name());
+            assert_eq!((c.implausible, c.too_fast, c.counter_anomalies), ([0; 3], [0; 3], [0; 3]), "{who}");
+            let s = p.stats;
+            assert_eq!((s.implausible, s.too_fast, s.counter_anomalies, s.unexpected_sender), (0, 0, 0, 0), "{who}");
+        }
+    }
+}
+
+/// A random 8-byte payload whose CRC is right for WheelSpeeds (as one
+/// random frame in 256 of a flood is) and whose counter follows `tx`.
+fn forged_speeds(seed: &mut u64, tx: &mut E2eSender) -> CanFrame {
+    let mut data = [0u8; 8];
+    for b in &mut data {
+        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        *b = (*seed >> 56) as u8;
+    }
+    data[1] = (data[1] & 0xF0) | tx.next_counter();
+    data[0] = abs_hil::can::e2e::crc(0x1100, &data);
+    CanFrame::new(abs_hil::can::messages::WheelSpeeds::MESSAGE_ID, &data).unwrap()
+}
+
+#[test]
+fn random_speed_frames_with_valid_crcs_are_dropped_as_implausible_and_flagged() {
+    let cfg = Config::default();
+    let sc = Scenario::load("wet-jennite").unwrap();
+    let clean = drive(&cfg, &sc, 20_000, |_| vec![], |_| vec![], |_, _, _, _| {}).0.truth().distance_m;
+    let (mut seed, mut tx) = (1u64, E2eSender::default());
+    let mut flagged = 0;
+    let mut max_est = 0.0_f64;
+    let (p, c) = drive(
+        &cfg,
+        &sc,
+        20_000,
+        // From 0.5 s, every tick: one forged frame with a valid CRC and a
+        // counter of its own, interleaving with the plant's.
+        |k| if k >= 500 { vec![forged_speeds(&mut seed, &mut tx)] } else { vec![] },
+        |_| vec![],
+        |_, p, c, out| {
+            if let Some(s) = status_of(out) {
+                flagged += usize::from(s.faults.implausible && s.faults.second_sender);
+            }
+            if p.truth().speed_mps > 1.0 {
+                max_est = max_est.max(c.last.est_speed_mps - p.truth().speed_mps);
+            }
+        },
+    );
+    let d = p.truth().distance_m;
+    println!("forged frames: {d:.2} m against {clean:.2} m; {:?} implausible, {:?} too fast, {flagged} status frames flagged", c.implausible, c.too_fast);
+    assert!(p.truth().stopped);
+    assert!((d / clean - 1.0).abs() < 0.05, "{d} m against {clean} m");
+    assert!(max_est < 2.0, "the speed estimate ran {max_est} m/s above the truth");
+    assert!(c.implausible[0] > 1000 && c.too_fast[0] > 1000, "{:?} {:?}", c.implausible, c.too_fast);
+    assert!(flagged > 100, "FaultImplausible and FaultSecondSender in the status frames: {flagged}");
+}
+
+#[test]
+fn status_and_torque_frames_from_a_third_node_are_flagged_not_recorded() {
+    let cfg = Config::default();
+    let sc = Scenario::load("wet-jennite").unwrap();
+    // A third node claims "Idle, no ABS, 500 N m" every 10 ms, 5 ms out of
+    // phase with the controller.
+    let fake_status = codec::encode_status(&StatusMsg { est_speed_mps: 99.0, ..StatusMsg::default() });
+    let fake_torque = codec::encode_torque_cmd(&codec::TorqueCmdMsg { torque_nm: Wheels::splat(500.0) });
+    let mut recorded_fake = 0;
+    let (p, _) = drive(
+        &cfg,
+        &sc,
+        20_000,
+        |_| vec![],
+        |k| if k > 300 && k % 10 == 5 { vec![fake_status, fake_torque] } else { vec![] },
+        |_, p, _, _| {
+            let t = &p.telemetry;
+            recorded_fake +=
+                usize::from(t.status.est_speed_mps == 99.0 || t.torque_cmd_nm[abs_hil::wheel::Wheel::FL] == 500.0);
+        },
+    );
+    assert!(p.truth().stopped);
+    assert_eq!(recorded_fake, 0, "the third node's values reached the record");
+    assert!(p.stats.unexpected_sender > 1000, "{:?}", p.stats);
+}
+
+#[test]
+fn a_duty_above_100_percent_is_dropped_by_the_plant() {
+    let cfg = Config::default();
+    let sc = Scenario::load("wet-jennite").unwrap();
+    // Valid CRC and counter, duty 102.3 % (raw 1023) on every wheel.
+    let mut tx = E2eSender::default();
+    let mut data = [0u8; 8];
+    let bad = |tx: &mut E2eSender, data: &mut [u8; 8]| {
+        *data = [0, 0, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF];
+        data[1] = tx.next_counter();
+        data[0] = abs_hil::can::e2e::crc(0x1080, &data[..]);
+        CanFrame::new(abs_hil::can::messages::PwmDuty::MESSAGE_ID, &data[..]).unwrap()
+    };
+    let mut worst_duty = 0.0_f64;
+    let (p, _) = drive(
+        &cfg,
+        &sc,
+        3_000,
+        |_| vec![],
+        |k| if (1000..1100).contains(&k) { vec![bad(&mut tx, &mut data)] } else { vec![] },
+        |_, p, _, _| worst_duty = p.telemetry.duty.iter().fold(worst_duty, |a, d| a.max(*d)),
+    );
+    assert!(worst_duty <= 1.0, "{worst_duty}");
+    assert!(p.stats.implausible >= 100, "{:?}", p.stats);
+}
