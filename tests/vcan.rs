@@ -746,8 +746,12 @@ fn after_a_link_flap_frames_flow_again_within_50_ticks() {
 /// sends random 8-byte frames on 0x100 (WheelSpeeds) the whole time.
 fn bench_stop(flood_gap_ms: Option<&str>) -> serde_json::Value {
     let mut flood = flood_gap_ms.map(|gap| {
-        Command::new("cangen")
-            .args([IFACE, "-I", "100", "-L", "8", "-D", "r", "-g", gap])
+        // At the lowest CPU priority: in the emulated guest (2 vCPUs on a
+        // shared host) a cangen waking 1000 times a second otherwise takes
+        // CPU time from the node threads, and the stop then measures CPU
+        // contention (missed deadlines, sensor timeouts), not the frames.
+        Command::new("nice")
+            .args(["-n", "19", "cangen", IFACE, "-I", "100", "-L", "8", "-D", "r", "-g", gap])
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
@@ -778,13 +782,18 @@ fn a_random_flood_on_wheel_speeds_changes_the_stop_by_less_than_5_percent_and_lo
         let c = &r["hil"]["controller"];
         println!(
             "flood cangen -g {gap} on 0x100: {d:.2} m against {d0:.2} m without ({:+.2} %); lock s {:?}; \
-             controller: rejected by E2E {}, implausible {}, too fast {}, counter anomalies {}",
+             controller: rejected by E2E {}, implausible {}, too fast {}, counter anomalies {}, sensor timeouts {}, \
+             degraded ticks {}, missed deadlines {} (clean run: {})",
             (d / d0 - 1.0) * 100.0,
             wheels(&r, "lock_time_s"),
             c["rejected_e2e"],
             c["implausible"],
             c["too_fast"],
             c["counter_anomalies"],
+            c["sensor_timeouts"],
+            c["degraded_ticks"],
+            c["missed_deadlines"],
+            clean["hil"]["controller"]["missed_deadlines"],
         );
         assert_eq!(r["stopped"], true, "{r}");
         assert!((d / d0 - 1.0).abs() < 0.05, "flood -g {gap}: {d} m against {d0} m");
