@@ -339,13 +339,35 @@ fn killing_the_controller_puts_the_plant_in_its_safe_state() {
     ctrl.wait_for("ABS active", |l| l.contains("abs [true"));
     ctrl.signal("-KILL");
     let _ = ctrl.finish();
-    plant.wait_for("duty timeout", |l| l.contains("duty timeout"));
+    // Lines the plant printed before the kill (a jitter spell can log a
+    // brief duty timeout too) are set aside: the next status line ("plant t
+    // 3.21 s ...", once a second) is later than the kill in plant time.
+    while let Ok(l) = plant.lines.try_recv() {
+        plant.seen.push(l);
+    }
+    let line = plant.wait_for("plant status", |l| l.contains("plant t "));
+    let after_kill_s: f64 = line.split("plant t ").nth(1).unwrap().split(' ').next().unwrap().parse().unwrap();
     let (out, err) = plant.finish();
     assert!(out.status.success() && !err.contains("panicked"), "{err}");
     let r = json(&out);
     assert!(r["duty_timeouts"].as_u64().unwrap() >= 1, "{r}");
     // The pedal-backup safe state still brings the vehicle to rest.
     assert_eq!(r["stopped"], true, "{r}");
+    // ABS time is what the controller did before it died, not the dead
+    // controller's last flags carried to the end of the stop.
+    let brake = r["brake_start_s"].as_f64().unwrap();
+    let stop_end = brake + r["stop_time_s"].as_f64().unwrap();
+    assert!(stop_end > after_kill_s + 2.0, "the stop went on after the kill: {r}");
+    for (w, t) in wheels(&r, "abs_active_time_s").iter().enumerate() {
+        assert!(
+            *t <= after_kill_s - brake,
+            "wheel {w}: {t} s of ABS, the controller died before {after_kill_s} s: {r}"
+        );
+    }
+    println!(
+        "controller killed before t = {after_kill_s} s; stop ended at {stop_end:.2} s; ABS s {:?}",
+        wheels(&r, "abs_active_time_s")
+    );
     let _ = std::fs::remove_file(sc);
 }
 
@@ -678,4 +700,108 @@ fn link_recovery_over_vcan_allocates_nothing() {
     assert!(attempts >= TICKS / 2, "only {attempts} reopen attempts while down");
     assert!(p.up && c.up && p.link_down_events >= 1 && p.reopens >= 1, "{p:?}");
     assert!(c.link_down_events >= 1 && c.reopens >= 1, "{c:?}");
+}
+
+#[test]
+fn after_a_link_flap_frames_flow_again_within_50_ticks() {
+    // The default backoff, as the node processes run. Recovery is measured
+    // in ticks of the loop (docs/hil.md, "Link recovery"): these ticks run
+    // unpaced, far faster than 1 ms each, so only the link event can end
+    // the wait this soon; the backoff, in wall time, bounds the rest.
+    assert!(abs_hil::linux_can::BACKOFF_MAX <= Duration::from_millis(50));
+    let (mut plant, mut ctrl) = on_vcan(false);
+    run(&mut plant, &mut ctrl, 0..WARM_UP, |_| {});
+    assert!(!ctrl.node.node.faults.any(), "{:?}", ctrl.node.node.faults);
+    set_link("down");
+    // Down long enough for both nodes to have seen it, and for the backoff
+    // to have grown: a few failed reopens each.
+    let mut k = WARM_UP;
+    while plant.bus.reopen_attempts() < 4 || ctrl.bus.reopen_attempts() < 4 || plant.bus.stats.up || ctrl.bus.stats.up {
+        run(&mut plant, &mut ctrl, k..k + 1, |_| {});
+        k += 1;
+        assert!(k < WARM_UP + 10_000_000, "the nodes never saw the link down");
+    }
+    assert!(ctrl.node.node.faults.any(), "sensors stale while the link is down");
+    let (p_rx, c_rx) = (plant.bus.stats.rx, ctrl.bus.stats.rx);
+    set_link("up");
+    let up_at = k;
+    while plant.bus.stats.rx == p_rx || ctrl.bus.stats.rx == c_rx || ctrl.node.node.faults.any() {
+        run(&mut plant, &mut ctrl, k..k + 1, |_| {});
+        k += 1;
+        assert!(
+            k - up_at <= 50,
+            "no recovery within 50 ticks of the link coming back: {:?} {:?}",
+            plant.bus.stats,
+            ctrl.bus.stats
+        );
+    }
+    println!("link flap: frames both ways and faults clear {} ticks after `ip link set up`", k - up_at);
+    let (p, c) = (plant.bus.stats, ctrl.bus.stats);
+    assert!(p.link_down_events >= 1 && p.reopens >= 1 && c.link_down_events >= 1 && c.reopens >= 1, "{p:?} {c:?}");
+}
+
+// ---- Frames that pass E2E but cannot be true (issue 10 item 2) ----
+
+/// A `bench` wet-jennite stop over vcan; with `flood_gap_ms`, `cangen`
+/// sends random 8-byte frames on 0x100 (WheelSpeeds) the whole time.
+fn bench_stop(flood_gap_ms: Option<&str>) -> serde_json::Value {
+    let mut flood = flood_gap_ms.map(|gap| {
+        // At the lowest CPU priority: in the emulated guest (2 vCPUs on a
+        // shared host) a cangen waking 1000 times a second otherwise takes
+        // CPU time from the node threads, and the stop then measures CPU
+        // contention (missed deadlines, sensor timeouts), not the frames.
+        Command::new("nice")
+            .args(["-n", "19", "cangen", IFACE, "-I", "100", "-L", "8", "-D", "r", "-g", gap])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("cangen (can-utils)")
+    });
+    let out =
+        Command::new(BIN).args(["bench", "--iface", IFACE, "--scenario", "wet-jennite", "--json"]).output().unwrap();
+    if let Some(f) = flood.as_mut() {
+        let _ = f.kill();
+        let _ = f.wait();
+    }
+    assert!(out.status.success(), "bench failed: {}", String::from_utf8_lossy(&out.stderr));
+    json(&out)
+}
+
+#[test]
+fn a_random_flood_on_wheel_speeds_changes_the_stop_by_less_than_5_percent_and_locks_no_wheel() {
+    require_vcan();
+    let clean = bench_stop(None);
+    let d0 = clean["stopping_distance_m"].as_f64().unwrap();
+    // A second sender at the sensors' own 1 kHz. (An unpaced `-g 0` flood in
+    // the emulated guest starves the node threads of CPU and overflows their
+    // socket buffers, so genuine frames are lost: a denial of service, not
+    // a plausibility question; see docs/hil.md.)
+    for gap in ["1"] {
+        let r = bench_stop(Some(gap));
+        let d = r["stopping_distance_m"].as_f64().unwrap();
+        let c = &r["hil"]["controller"];
+        println!(
+            "flood cangen -g {gap} on 0x100: {d:.2} m against {d0:.2} m without ({:+.2} %); lock s {:?}; \
+             controller: rejected by E2E {}, implausible {}, too fast {}, counter anomalies {}, sensor timeouts {}, \
+             degraded ticks {}, missed deadlines {} (clean run: {})",
+            (d / d0 - 1.0) * 100.0,
+            wheels(&r, "lock_time_s"),
+            c["rejected_e2e"],
+            c["implausible"],
+            c["too_fast"],
+            c["counter_anomalies"],
+            c["sensor_timeouts"],
+            c["degraded_ticks"],
+            c["missed_deadlines"],
+            clean["hil"]["controller"]["missed_deadlines"],
+        );
+        assert_eq!(r["stopped"], true, "{r}");
+        assert!((d / d0 - 1.0).abs() < 0.05, "flood -g {gap}: {d} m against {d0} m");
+        for (w, t) in wheels(&r, "lock_time_s").iter().enumerate() {
+            assert!(*t <= 0.1, "flood -g {gap}: wheel {w} locked {t} s");
+        }
+        // The flood reached the controller, and was seen for what it is.
+        assert!(c["rejected_e2e"].as_u64().unwrap() > 100, "{c}");
+        assert!(c["too_fast"][0].as_u64().unwrap() > 0, "a second sender on 0x100: {c}");
+    }
 }
