@@ -113,6 +113,8 @@ pub struct Percentiles {
     pub count: u64,
     /// Median.
     pub p50_us: f64,
+    /// 90th percentile.
+    pub p90_us: f64,
     /// 99th percentile.
     pub p99_us: f64,
     /// 99.9th percentile.
@@ -145,6 +147,7 @@ impl NsHistogram {
         Percentiles {
             count: self.0.len(),
             p50_us: us(0.5),
+            p90_us: us(0.9),
             p99_us: us(0.99),
             p999_us: us(0.999),
             max_us: self.0.max() as f64 / 1000.0,
