@@ -38,6 +38,11 @@ enum Command {
         output: OutputArgs,
         #[command(flatten)]
         rt: RtArgs,
+        /// Keep the tick's starting phase instead of locking it to just after
+        /// the sensor frames' arrival (the sensor-to-duty latency then
+        /// includes a wait of up to one period).
+        #[arg(long)]
+        free_running: bool,
         #[command(flatten)]
         log: LogArgs,
     },
@@ -167,11 +172,12 @@ fn node(iface: &str, rt: &RtArgs) -> NodeOptions {
 
 fn run(command: Command) -> Result<(), Error> {
     match command {
-        Command::Controller { iface, config, controller, output, rt, log } => {
+        Command::Controller { iface, config, controller, output, rt, free_running, log } => {
             let cfg = controller.apply(config.load()?);
             let (bus, tap) = (hil::open_for(&iface, can::CONTROLLER)?, log.tap(&iface)?);
+            let phase = if free_running { hil::TickPhase::FreeRunning } else { hil::TickPhase::SensorLocked };
             let summary = on_runtime(async {
-                Ok(hil::run_controller(&cfg, bus, &node(&iface, &rt), hil::stop_on_signals()).await?)
+                Ok(hil::run_controller_with(&cfg, bus, &node(&iface, &rt), phase, hil::stop_on_signals()).await?)
             })?;
             log.finish(tap)?;
             Ok(output::print(&output.format().render(&summary))?)

@@ -181,7 +181,31 @@ pub fn run_loop(
     lateness: &mut Producer<u32>,
     mut tick: impl FnMut(u64) -> Flow,
 ) -> RtReport {
+    run_loop_phased(opts, stop, lateness, |k, _| Step { flow: tick(k), shift_ns: 0 })
+}
+
+/// What one tick of [`run_loop_phased`] tells the loop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Step {
+    /// Whether the loop goes on.
+    pub flow: Flow,
+    /// Moves every later deadline by this much (positive: later), at most
+    /// half a period either way per tick: a phase change of the schedule,
+    /// not a change of its period.
+    pub shift_ns: i64,
+}
+
+/// [`run_loop`] whose tick also gets its deadline (CLOCK_MONOTONIC ns) and
+/// may move the phase of the schedule ([`Step::shift_ns`]), e.g. to wake
+/// just after the input frames arrive (`hil::runner::PhaseLock`).
+pub fn run_loop_phased(
+    opts: &RtOptions,
+    stop: &AtomicBool,
+    lateness: &mut Producer<u32>,
+    mut tick: impl FnMut(u64, u64) -> Step,
+) -> RtReport {
     let period = opts.period_ns();
+    let half = i64::try_from(period / 2).unwrap_or(i64::MAX);
     let mut report = RtReport::default();
     let (cpu0, t0) = (cpu_time(CpuScope::Thread), monotonic_ns());
     let mut deadline = t0 + period;
@@ -198,11 +222,11 @@ pub fn run_loop(
             report.missed_deadlines += skipped;
             deadline += skipped * period;
         }
-        let flow = tick(index);
+        let step = tick(index, deadline);
         report.cycles += 1;
         index += 1;
-        deadline += period;
-        if flow == Flow::Stop || stop.load(Ordering::Relaxed) {
+        deadline = (deadline + period).saturating_add_signed(step.shift_ns.clamp(-half, half));
+        if step.flow == Flow::Stop || stop.load(Ordering::Relaxed) {
             report.thread_cpu = cpu_time(CpuScope::Thread).since(cpu0);
             report.wall = std::time::Duration::from_nanos(monotonic_ns() - t0);
             return report;
@@ -237,6 +261,33 @@ mod tests {
         }
         assert_eq!(n, 50);
         assert_eq!(report.lateness_dropped, 0);
+    }
+
+    #[test]
+    fn a_shift_moves_the_later_deadlines_by_at_most_half_a_period() {
+        let stop = AtomicBool::new(false);
+        let (mut tx, _rx) = rtrb::RingBuffer::new(64);
+        let opts = RtOptions { rate_hz: 1000, ..RtOptions::default() };
+        let mut deadlines = Vec::new();
+        run_loop_phased(&opts, &stop, &mut tx, |k, d| {
+            deadlines.push(d);
+            let shift_ns = if k == 1 {
+                300_000
+            } else if k == 3 {
+                -2_000_000
+            } else {
+                0
+            };
+            Step { flow: if k == 5 { Flow::Stop } else { Flow::Continue }, shift_ns }
+        });
+        let gaps: Vec<i64> = deadlines.windows(2).map(|w| w[1] as i64 - w[0] as i64).collect();
+        // No tick is a whole period late here unless this machine stalls;
+        // then the gaps hold whole skipped periods, so check modulo.
+        let p = 1_000_000i64;
+        let expect = [p, p + 300_000, p, p - 500_000, p];
+        for (g, e) in gaps.iter().zip(expect) {
+            assert_eq!(g.rem_euclid(p), e.rem_euclid(p), "{gaps:?}");
+        }
     }
 
     #[test]

@@ -179,7 +179,8 @@ impl crate::output::Render for HilRun {
     }
 }
 
-/// Runs the controller node until `stop` is set, then sends its final safe
+/// Runs the controller node, its tick phase-locked to the sensor frames
+/// ([`ControllerRt::new`]), until `stop` is set, then sends its final safe
 /// command; returns its summary.
 pub async fn run_controller<B: CanBus + Send + 'static>(
     cfg: &Config,
@@ -187,7 +188,30 @@ pub async fn run_controller<B: CanBus + Send + 'static>(
     o: &NodeOptions,
     stop: Arc<AtomicBool>,
 ) -> Result<ControllerSummary, RunError> {
-    let node = ControllerRt::new(ControllerNode::new(cfg));
+    run_controller_with(cfg, bus, o, TickPhase::SensorLocked, stop).await
+}
+
+/// How the controller's tick is placed in time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TickPhase {
+    /// Just after the sensor frames arrive ([`ControllerRt::new`]).
+    SensorLocked,
+    /// Wherever the loop started ([`ControllerRt::free_running`]).
+    FreeRunning,
+}
+
+/// [`run_controller`] with the tick phase chosen.
+pub async fn run_controller_with<B: CanBus + Send + 'static>(
+    cfg: &Config,
+    bus: B,
+    o: &NodeOptions,
+    phase: TickPhase,
+    stop: Arc<AtomicBool>,
+) -> Result<ControllerSummary, RunError> {
+    let node = match phase {
+        TickPhase::SensorLocked => ControllerRt::new(ControllerNode::new(cfg)),
+        TickPhase::FreeRunning => ControllerRt::free_running(ControllerNode::new(cfg)),
+    };
     let s = runner::spawn("abs-controller", node, bus, o.rt, stop).map_err(RunError::Thread)?;
     tracing::info!(
         iface = o.iface,

@@ -13,18 +13,33 @@ use crate::trace::Trace;
 use crate::wheel::Wheels;
 use std::time::Duration;
 
+/// How long after the median arrival of the plant's sensor frames the
+/// controller's phase-locked tick wakes ([`super::runner::PhaseLock`]).
+pub const SENSOR_PHASE_MARGIN: Duration = Duration::from_micros(30);
+
 /// The controller node on the runner.
 #[derive(Debug)]
 pub struct ControllerRt {
     /// The node.
     pub node: ControllerNode,
     fresh_sensor: bool,
+    phase_lock: Option<Duration>,
+    sync_timestamp: Option<Duration>,
 }
 
 impl ControllerRt {
-    /// Wraps a controller node.
+    /// Wraps a controller node whose tick is phase-locked to the sensor
+    /// frames: it wakes [`SENSOR_PHASE_MARGIN`] after their median arrival,
+    /// so that a sensor frame waits that long for its answer instead of
+    /// anywhere up to a period.
     pub fn new(node: ControllerNode) -> Self {
-        Self { node, fresh_sensor: false }
+        Self { node, fresh_sensor: false, phase_lock: Some(SENSOR_PHASE_MARGIN), sync_timestamp: None }
+    }
+
+    /// Wraps a controller node whose tick keeps the phase it started with
+    /// (the schedule before the phase lock; for comparison).
+    pub fn free_running(node: ControllerNode) -> Self {
+        Self { phase_lock: None, ..Self::new(node) }
     }
 }
 
@@ -53,13 +68,26 @@ impl RtNode for ControllerRt {
     type Snapshot = ControllerSnapshot;
 
     fn on_frame(&mut self, rx: &Received, now: Tick) {
+        let before = self.node.newest_sensor_timestamp;
         self.node.on_frame(rx, now);
         self.fresh_sensor = true;
+        if self.node.newest_sensor_timestamp != before {
+            // A sensor frame that decoded: the one the tick is to follow.
+            self.sync_timestamp = self.node.newest_sensor_timestamp;
+        }
     }
 
     fn tick(&mut self, now: Tick, out: &mut Outbox) -> Flow {
         self.node.tick(now, out);
         Flow::Continue
+    }
+
+    fn phase_lock(&self) -> Option<Duration> {
+        self.phase_lock
+    }
+
+    fn take_sync_timestamp(&mut self) -> Option<Duration> {
+        self.sync_timestamp.take()
     }
 
     fn shutdown(&mut self, out: &mut Outbox) {

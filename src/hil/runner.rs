@@ -10,7 +10,7 @@
 use crate::bus::{CanBus, Received};
 use crate::linux_can::wall_clock;
 use crate::node::Outbox;
-use crate::rt::{self, Flow, RtOptions, RtReport};
+use crate::rt::{self, Flow, RtOptions, RtReport, Step};
 use crate::stats::{NsHistogram, SocketStats};
 use crate::time::Tick;
 use rtrb::{Consumer, Producer, RingBuffer};
@@ -38,6 +38,17 @@ pub trait RtNode: Send + 'static {
     /// The receive timestamp of the sensor frame this tick's output answered,
     /// if any (taken: once per frame), for the sensor-to-output latency.
     fn take_answered_timestamp(&mut self) -> Option<Duration> {
+        None
+    }
+    /// Whether the node's tick follows its input frames ([`PhaseLock`]),
+    /// and how long after their arrival it is to wake.
+    fn phase_lock(&self) -> Option<Duration> {
+        None
+    }
+    /// The receive timestamp of the newest input frame drained this tick
+    /// that the tick's phase is to follow (taken: once per tick), for
+    /// [`PhaseLock`].
+    fn take_sync_timestamp(&mut self) -> Option<Duration> {
         None
     }
     /// The snapshot at tick `now` with the socket's counts.
@@ -123,9 +134,19 @@ pub fn spawn<N: RtNode, B: CanBus + Send + 'static>(
         let period = Tick::period_of_rate(opts.rate_hz);
         let mut out = Outbox::default();
         let never = AtomicBool::new(false);
-        let lp = rt::run_loop(&opts, &never, &mut lateness, |k| {
+        let mut lock = node.phase_lock().map(|margin| PhaseLock::new(opts.period_ns(), margin));
+        let lp = rt::run_loop_phased(&opts, &never, &mut lateness, |k, deadline| {
             let stopping = stop.load(Ordering::Relaxed);
-            run_tick(&mut node, &mut bus, &mut out, &mut tx, Tick::new(k, period), stopping)
+            let flow = run_tick(&mut node, &mut bus, &mut out, &mut tx, Tick::new(k, period), stopping);
+            let mut shift_ns = 0;
+            if let (Some(lock), Some(ts)) = (lock.as_mut(), node.take_sync_timestamp()) {
+                // The frame's arrival on CLOCK_MONOTONIC: its age on the
+                // receive timestamps' clock (CLOCK_REALTIME), read back to back.
+                let age = wall_clock().saturating_sub(ts).as_nanos();
+                let arrival = rt::monotonic_ns().saturating_sub(u64::try_from(age).unwrap_or(u64::MAX));
+                shift_ns = lock.observe(deadline, arrival);
+            }
+            Step { flow, shift_ns }
         });
         report.cycles = lp.cycles;
         report.missed_deadlines = lp.missed_deadlines;
@@ -178,6 +199,65 @@ pub fn run_tick<N: RtNode, B: CanBus>(
     flow
 }
 
+/// Frames observed per phase correction of a [`PhaseLock`].
+pub const PHASE_WINDOW: usize = 128;
+
+/// Keeps a node's tick just after the arrival of its input frames: a
+/// time-triggered node whose period equals its sender's, but whose phase
+/// is free, waits for its next deadline a time anywhere in one period (on
+/// average half of it) between a frame's arrival and its answer. The lock
+/// takes the arrival of each tick's newest input frame relative to the
+/// schedule and, every [`PHASE_WINDOW`] frames, moves the schedule by the
+/// median error, so that the median frame arrives `margin` before a
+/// deadline. The period stays the node's; the median, not the mean, so
+/// that a stalled sender or a late tick moves it little. Fixed storage:
+/// nothing allocates.
+#[derive(Debug, Clone)]
+pub struct PhaseLock {
+    period_ns: i64,
+    margin_ns: i64,
+    errors: [i64; PHASE_WINDOW],
+    n: usize,
+    corrections: u64,
+}
+
+impl PhaseLock {
+    /// A lock for a schedule of `period_ns` that wakes `margin` after the
+    /// median arrival (at most half a period).
+    pub fn new(period_ns: u64, margin: Duration) -> Self {
+        let period_ns = i64::try_from(period_ns.max(1)).unwrap_or(i64::MAX);
+        let margin_ns = i64::try_from(margin.as_nanos()).unwrap_or(i64::MAX).min(period_ns / 2);
+        Self { period_ns, margin_ns, errors: [0; PHASE_WINDOW], n: 0, corrections: 0 }
+    }
+
+    /// One input frame that arrived at `arrival_ns` (CLOCK_MONOTONIC),
+    /// drained by the tick of deadline `deadline_ns`. Returns the shift of
+    /// the schedule to apply now (positive: later): zero until a window is
+    /// full, then the window's median error, and the window starts again
+    /// (its frames were seen at the old phase).
+    pub fn observe(&mut self, deadline_ns: u64, arrival_ns: u64) -> i64 {
+        let p = self.period_ns;
+        // Where in the period (after a deadline) the frame arrived; wanted:
+        // `margin` before a deadline, i.e. at p - margin.
+        let at = (i128::from(arrival_ns) - i128::from(deadline_ns)).rem_euclid(i128::from(p)) as i64;
+        let error = (at - (p - self.margin_ns) + p / 2).rem_euclid(p) - p / 2;
+        self.errors[self.n] = error;
+        self.n += 1;
+        if self.n < PHASE_WINDOW {
+            return 0;
+        }
+        self.n = 0;
+        self.corrections += 1;
+        let mut w = self.errors;
+        *w.select_nth_unstable(PHASE_WINDOW / 2).1
+    }
+
+    /// Corrections made so far.
+    pub fn corrections(&self) -> u64 {
+        self.corrections
+    }
+}
+
 /// The histograms the monitor collected.
 #[derive(Debug, Clone, Default)]
 pub struct Histograms {
@@ -217,5 +297,42 @@ pub async fn monitor<S: Snapshot>(mut rings: Rings<S>, done: Arc<AtomicBool>) ->
             drain(&mut h.latency, &mut rings.latency);
             return h;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const P: u64 = 1_000_000;
+
+    /// Feeds a window of frames arriving `offset_ns` after each deadline
+    /// (plus `jitter(i)`), returns the shift.
+    fn window(lock: &mut PhaseLock, deadline0: u64, offset_ns: u64, jitter: impl Fn(usize) -> u64) -> i64 {
+        let mut shift = 0;
+        for i in 0..PHASE_WINDOW {
+            let d = deadline0 + i as u64 * P;
+            shift = lock.observe(d, d - P + offset_ns + jitter(i));
+        }
+        shift
+    }
+
+    #[test]
+    fn the_lock_moves_the_deadline_to_just_after_the_median_arrival() {
+        let margin = Duration::from_micros(30);
+        // Frames arrive 200 us after a deadline, so they wait 800 us for the
+        // next: the lock moves the schedule 230 us later (the same phase as
+        // 770 us earlier, the shorter way), to 30 us after the arrival.
+        let mut lock = PhaseLock::new(P, margin);
+        assert_eq!(window(&mut lock, 10 * P, 200_000, |_| 0), 230_000);
+        // Frames arriving 990 us after a deadline (10 us before the next):
+        // 20 us later.
+        assert_eq!(window(&mut lock, 10 * P, 990_000, |_| 0), 20_000);
+        // Already locked: no shift, whatever a third of the frames do.
+        let jitter = |i: usize| if i.is_multiple_of(3) { 400_000 } else { 0 };
+        assert_eq!(window(&mut lock, 10 * P, 970_000, jitter), 0);
+        assert_eq!(lock.corrections(), 3);
+        // Only a full window moves it.
+        assert_eq!(lock.observe(10 * P, 10 * P + 1), 0);
     }
 }
