@@ -6,7 +6,10 @@
 #      the same driver, `abs-hil plant` at 1 kHz (scenario ice, no wait),
 #      with a duty frame (DBC PwmDuty), one responder at a time, SECONDS each:
 #        - examples/can_reflector.rs: a blocking socketcan-crate loop;
-#        - `abs-hil controller`: our node, its whole pipeline;
+#        - `abs-hil controller`: our node, its whole pipeline (its tick
+#          phase-locked to the sensor frames, the default);
+#        - `abs-hil controller --free-running`: the same node with the tick
+#          left at the phase it started with (the schedule before the lock);
 #        - scripts/lib/can_reflector.py: a python-can loop (the venv of
 #          tests/interop/venv.sh).
 #      Each reports, per answered frame, the kernel receive timestamp
@@ -123,13 +126,14 @@ phase() {
   case $who in
     reflector) "$reflector" "$iface" --seconds $((secs + 60)) >"$out/$tag.json" 2>"$out/$tag.err" & ;;
     controller) "$bin" controller --iface "$iface" --json >"$out/$tag.json" 2>"$out/$tag.err" & ;;
+    free) "$bin" controller --free-running --iface "$iface" --json >"$out/$tag.json" 2>"$out/$tag.err" & ;;
     python) "$py" scripts/lib/can_reflector.py "$iface" --seconds $((secs + 60)) >"$out/$tag.json" 2>"$out/$tag.err" & ;;
   esac
   rpid=$!
   pids+=("$rpid")
   case $who in
     reflector) sleep 0.5 ;;
-    controller) wait_for "$out/$tag.err" "controller started" ;;
+    controller | free) wait_for "$out/$tag.err" "controller started" ;;
     python) wait_for "$out/$tag.err" "ready" ;;
   esac
   "$bin" plant --iface "$iface" --scenario ice --wait-s 0 --json >"$out/$tag.plant.json" 2>"$out/$tag.plant.err" &
@@ -139,14 +143,15 @@ phase() {
   kill -TERM "$ppid"
   wait "$ppid" || { echo "latency-bench: plant failed ($tag):" >&2; tail -n 20 "$out/$tag.plant.err" >&2; return 1; }
   # The reflectors stop 1 s after the last frame; the controller on SIGTERM.
-  [ "$who" = controller ] && kill -TERM "$rpid"
+  case $who in controller | free) kill -TERM "$rpid" ;; esac
   wait "$rpid" || { echo "latency-bench: $who failed ($tag):" >&2; tail -n 20 "$out/$tag.err" >&2; return 1; }
   pids=()
 }
 
-orders=("reflector controller python" "controller python reflector" "python reflector controller")
+orders=("reflector controller python free" "controller python free reflector"
+  "python free reflector controller" "free reflector controller python")
 for ((r = 1; r <= rounds; r++)); do
-  order=${orders[$(((r - 1) % 3))]}
+  order=${orders[$(((r - 1) % 4))]}
   echo
   echo "== round $r (order: $order)"
   for who in $order; do
@@ -160,24 +165,31 @@ for ((r = 1; r <= rounds; r++)); do
     echo "reflector $(lat "r$r-reflector")"
     echo "controller $(lat "r$r-controller")"
     echo "python $(lat "r$r-python")"
+    echo "free $(lat "r$r-free")"
   } | awk '
     { n[$1] = $2; for (i = 3; i <= 6; i++) v[$1, i] = $i }
     END {
-      printf "   %-34s %7s %9s %9s %9s %9s\n", "receive timestamp -> send (us)", "frames", "p50", "p90", "p99", "max"
-      split("reflector controller python", w, " ")
+      printf "   %-38s %7s %9s %9s %9s %9s\n", "receive timestamp -> send (us)", "frames", "p50", "p90", "p99", "max"
+      split("reflector controller python free", w, " ")
       name["reflector"] = "bare reflector (Rust, socketcan)"
       name["controller"] = "abs-hil controller (whole node)"
       name["python"] = "python-can loop"
-      for (k = 1; k <= 3; k++)
-        printf "   %-34s %7d %9.1f %9.1f %9.1f %9.1f\n", name[w[k]], n[w[k]], v[w[k],3], v[w[k],4], v[w[k],5], v[w[k],6]
-      printf "   %-34s %7s %+9.1f %+9.1f %+9.1f %+9.1f\n", "ours - reflector", "",
+      name["free"] = "abs-hil controller --free-running"
+      for (k = 1; k <= 4; k++)
+        printf "   %-38s %7d %9.1f %9.1f %9.1f %9.1f\n", name[w[k]], n[w[k]], v[w[k],3], v[w[k],4], v[w[k],5], v[w[k],6]
+      printf "   %-38s %7s %+9.1f %+9.1f %+9.1f %+9.1f\n", "ours - reflector", "",
         v["controller",3] - v["reflector",3], v["controller",4] - v["reflector",4],
         v["controller",5] - v["reflector",5], v["controller",6] - v["reflector",6]
-      printf "   %-34s %7s %+9.1f %+9.1f %+9.1f %+9.1f\n", "python - reflector", "",
+      printf "   %-38s %7s %+9.1f %+9.1f %+9.1f %+9.1f\n", "python - reflector", "",
         v["python",3] - v["reflector",3], v["python",4] - v["reflector",4],
         v["python",5] - v["reflector",5], v["python",6] - v["reflector",6]
+      printf "   %-38s %7s %+9.1f %+9.1f %+9.1f %+9.1f\n", "free-running - reflector", "",
+        v["free",3] - v["reflector",3], v["free",4] - v["reflector",4],
+        v["free",5] - v["reflector",5], v["free",6] - v["reflector",6]
     }'
-  jq -r '"   controller: \(.frames_received) frames in, \(.frames_sent) out, missed deadlines \(.missed_deadlines) of \(.cycles), wake-up lateness p50 \(.lateness.p50_us) us"' "$out/r$r-controller.json"
+  for who in controller free; do
+    jq -r --arg w "$who" '"   \($w): \(.frames_received) frames in, \(.frames_sent) out, missed deadlines \(.missed_deadlines) of \(.cycles), wake-up lateness p50 \(.lateness.p50_us) us"' "$out/r$r-$who.json"
+  done
   for who in reflector python; do
     jq -r --arg w "$who" '"   \($w): \(.frames_received) frames in, \(.frames_sent) out, \(.send_errors) send errors"' "$out/r$r-$who.json"
   done
