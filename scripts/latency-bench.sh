@@ -2,7 +2,7 @@
 # Latency added over a bare echo, and the CPU cost of `abs-hil log` beside
 # candump (issue 11 items 3 and 4), all in ONE run on one vcan interface:
 #
-#   1. three responders answer the wheel-speed frames (DBC WheelSpeeds) of
+#   1. four responders answer the wheel-speed frames (DBC WheelSpeeds) of
 #      the same driver, `abs-hil plant` at 1 kHz (scenario ice, no wait),
 #      with a duty frame (DBC PwmDuty), one responder at a time, SECONDS each:
 #        - examples/can_reflector.rs: a blocking socketcan-crate loop;
@@ -24,8 +24,9 @@
 #
 # Prints the tables; asserts nothing (docs/PERFORMANCE.md holds recorded
 # figures). On a kernel without CAN it runs inside the QEMU guest of
-# scripts/vcan-run.sh (TCG: absolute figures are functional only, ratios
-# between programs of one run hold).
+# scripts/vcan-run.sh (TCG: absolute figures are functional only; ratios of
+# CPU-bound work between programs of one run hold, wake-up latencies do
+# not: see docs/PERFORMANCE.md).
 #
 # Usage: scripts/latency-bench.sh [-s SECONDS] [-r ROUNDS] [-c CPU_SECONDS] [-k]
 #   -s  seconds per responder and round (default 10)
@@ -49,12 +50,12 @@ while getopts ':s:r:c:khI' opt; do
     k) keep=1 ;;
     h) usage; exit 0 ;;
     I) inside=1 ;; # internal: we are the run inside vcan-run.sh
-    :) echo "latency-bench: -$OPTARG needs a value" >&2; usage >&2; exit 2 ;;
-    *) echo "latency-bench: unknown option -$OPTARG" >&2; usage >&2; exit 2 ;;
+    :) echo "latency-bench: -$OPTARG needs a value" >&2; echo "(scripts/latency-bench.sh -h for help)" >&2; exit 2 ;;
+    *) echo "latency-bench: unknown option -$OPTARG" >&2; echo "(scripts/latency-bench.sh -h for help)" >&2; exit 2 ;;
   esac
 done
 shift $((OPTIND - 1))
-[ "$#" -eq 0 ] || { echo "latency-bench: unexpected argument $1" >&2; usage >&2; exit 2; }
+[ "$#" -eq 0 ] || { echo "latency-bench: unexpected argument $1" >&2; echo "(scripts/latency-bench.sh -h for help)" >&2; exit 2; }
 for v in "$secs" "$rounds" "$cpu_secs"; do
   case $v in ''|*[!0-9]*) echo "latency-bench: -s, -r and -c take whole numbers" >&2; exit 2 ;; esac
 done
