@@ -173,6 +173,27 @@ impl LogArgs {
     }
 }
 
+/// The controller's tick phase.
+#[derive(Debug, Clone, Copy, Args)]
+pub struct PhaseArgs {
+    /// Keep the tick's starting phase instead of locking it to just after
+    /// the sensor frames' arrival (the sensor-to-duty latency then
+    /// includes a wait of up to one period).
+    #[arg(long)]
+    pub free_running: bool,
+}
+
+impl PhaseArgs {
+    /// The phase asked for.
+    pub fn phase(&self) -> crate::hil::TickPhase {
+        if self.free_running {
+            crate::hil::TickPhase::FreeRunning
+        } else {
+            crate::hil::TickPhase::SensorLocked
+        }
+    }
+}
+
 /// What `rt-bench` runs.
 #[derive(Debug, Clone, Copy, Args)]
 pub struct RtBenchArgs {

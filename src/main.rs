@@ -5,9 +5,7 @@ use abs_hil::cli::{self, ConfigArgs, ControllerArgs, Error, LogArgs, OutputArgs,
 use abs_hil::config::Config;
 use abs_hil::hil::{self, HilRun, NodeOptions, PlantStart, RunError};
 use abs_hil::output::{self, Format};
-use abs_hil::plot;
-use abs_hil::scenario;
-use abs_hil::{can, report::Report, results, sim};
+use abs_hil::{can, plot, report::Report, results, scenario, sim};
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -38,11 +36,8 @@ enum Command {
         output: OutputArgs,
         #[command(flatten)]
         rt: RtArgs,
-        /// Keep the tick's starting phase instead of locking it to just after
-        /// the sensor frames' arrival (the sensor-to-duty latency then
-        /// includes a wait of up to one period).
-        #[arg(long)]
-        free_running: bool,
+        #[command(flatten)]
+        phase: cli::PhaseArgs,
         #[command(flatten)]
         log: LogArgs,
     },
@@ -171,12 +166,12 @@ fn node(iface: &str, rt: &RtArgs) -> NodeOptions {
 
 fn run(command: Command) -> Result<(), Error> {
     match command {
-        Command::Controller { iface, config, controller, output, rt, free_running, log } => {
+        Command::Controller { iface, config, controller, output, rt, phase, log } => {
             let cfg = controller.apply(config.load()?);
             let (bus, tap) = (hil::open_for(&iface, can::CONTROLLER)?, log.tap(&iface)?);
-            let phase = if free_running { hil::TickPhase::FreeRunning } else { hil::TickPhase::SensorLocked };
             let summary = on_runtime(async {
-                Ok(hil::run_controller_with(&cfg, bus, &node(&iface, &rt), phase, hil::stop_on_signals()).await?)
+                Ok(hil::run_controller_with(&cfg, bus, &node(&iface, &rt), phase.phase(), hil::stop_on_signals())
+                    .await?)
             })?;
             log.finish(tap)?;
             Ok(output::print(&output.format().render(&summary))?)
