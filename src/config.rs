@@ -157,6 +157,7 @@ pub const CONTROLLER_RANGES: &[Range] = &[
     Range::closed("controller.faults.sensor_timeout_ms", 1.0, 1000.0, "ms"),
     Range::closed("controller.faults.max_counter_gap", 1.0, 14.0, "frames"),
     Range::closed("controller.faults.pedal_hold_ms", 0.0, 10_000.0, "ms"),
+    Range::closed("controller.faults.speed_hold_ms", 0.0, 1_000.0, "ms"),
     Range::closed("controller.faults.backup_duty_per_pedal", 0.0, 1.0, ""),
 ];
 

@@ -77,11 +77,21 @@ pub struct FaultParams {
     /// Duty per unit pedal on a wheel whose speed is unknown (no ABS, no
     /// torque map): moderate, open-loop braking the driver still modulates.
     pub backup_duty_per_pedal: f64,
+    /// A wheel whose speed has gone stale keeps its last duty and its slip
+    /// law's state this long (a gap of a few frames); only after it does the
+    /// law reset and the backup duty apply.
+    pub speed_hold_ms: u32,
 }
 
 impl Default for FaultParams {
     fn default() -> Self {
-        Self { sensor_timeout_ms: 5, max_counter_gap: 3, pedal_hold_ms: 500, backup_duty_per_pedal: 0.3 }
+        Self {
+            sensor_timeout_ms: 5,
+            max_counter_gap: 3,
+            pedal_hold_ms: 500,
+            backup_duty_per_pedal: 0.3,
+            speed_hold_ms: 30,
+        }
     }
 }
 
@@ -160,6 +170,10 @@ pub struct Controller {
     probe: Option<Probe>,
     unobserved_s: f64,
     probe_left_next: bool,
+    /// Per wheel: how long its speed has been stale.
+    speed_stale_s: [f64; 4],
+    /// Per wheel: the last duty and command while its speed was good.
+    held: [(f64, f64); 4],
 }
 
 /// The tire forces of one step, as the controller models them.
@@ -206,6 +220,8 @@ impl Controller {
             probe: None,
             unobserved_s: 0.0,
             probe_left_next: false,
+            speed_stale_s: [0.0; 4],
+            held: [(0.0, 0.0); 4],
         }
     }
 
@@ -335,6 +351,16 @@ impl Controller {
         };
         for (i, w) in Wheel::ALL.into_iter().enumerate() {
             if !inp.speed_ok[w] {
+                self.speed_stale_s[i] += dt_s;
+                if self.speed_stale_s[i] * 1000.0 <= f64::from(self.params.faults.speed_hold_ms) {
+                    // A gap of a few frames: ride through it on the last
+                    // command, the law's state kept (resetting it would
+                    // hand the wheel the driver's full torque on return).
+                    (out.duty[w], out.torque_cmd_nm[w]) = self.held[i];
+                    out.abs_active[w] = self.laws[i].active();
+                    out.current_ref_a[w] = self.drives[i].current_ref_a;
+                    continue;
+                }
                 // No speed: neither slip nor the torque map can be evaluated.
                 self.laws[i].reset();
                 out.torque_cmd_nm[w] = driver[w];
@@ -342,6 +368,7 @@ impl Controller {
                 out.current_ref_a[w] = 0.0;
                 continue;
             }
+            self.speed_stale_s[i] = 0.0;
             let state = self.wheel_state(inp, &out, w, &forces, loads[w]);
             let cmd = if probed == Some(w) {
                 // Released for the probe; the law is frozen.
@@ -354,6 +381,7 @@ impl Controller {
             let current = inp.current_ok[w].then_some(inp.current_a[w]);
             out.duty[w] = self.drives[i].step(&self.params.actuator, cmd, inp.wheel_speed_radps[w], current, dt_s);
             out.current_ref_a[w] = self.drives[i].current_ref_a;
+            self.held[i] = (out.duty[w], cmd);
         }
         out
     }
@@ -425,5 +453,53 @@ impl Controller {
             }
         }
         None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+
+    #[test]
+    fn a_short_speed_gap_is_ridden_through_and_a_long_one_falls_back() {
+        let cfg = Config::default();
+        let mut ctrl = Controller::new(&cfg.controller);
+        // Rolling at 100 km/h, then the wheels slow while the truck does not:
+        // the slip grows and ABS takes over.
+        let rolling = 27.78 / cfg.controller.vehicle.wheel_radius_m;
+        let mut inp = ControllerInputs {
+            wheel_speed_radps: Wheels::splat(rolling),
+            current_a: Wheels::splat(0.0),
+            long_accel_mps2: 0.0,
+            pedal: 0.0,
+            speed_ok: Wheels::splat(true),
+            current_ok: Wheels::splat(true),
+            chassis_ok: true,
+        };
+        for _ in 0..200 {
+            ctrl.step(&inp, 1e-3);
+        }
+        inp.pedal = 1.0;
+        inp.long_accel_mps2 = -8.0;
+        let mut out = ctrl.step(&inp, 1e-3);
+        for k in 0..300 {
+            inp.wheel_speed_radps = Wheels::splat(rolling * (1.0 - 0.3 * f64::from(k.min(100)) / 100.0));
+            out = ctrl.step(&inp, 1e-3);
+        }
+        assert!(out.abs_active.iter().all(|a| *a), "ABS should be on: {out:?}");
+        let held = out.duty;
+        inp.speed_ok = Wheels::splat(false);
+        for _ in 0..20 {
+            out = ctrl.step(&inp, 1e-3);
+            assert_eq!(out.duty, held, "a 20 ms gap keeps the last duty");
+            assert!(out.abs_active.iter().all(|a| *a), "and the law's state");
+        }
+        for _ in 0..20 {
+            out = ctrl.step(&inp, 1e-3);
+        }
+        let backup = cfg.controller.faults.backup_duty_per_pedal;
+        assert!(out.duty.iter().all(|d| (d - backup).abs() < 1e-12), "after 40 ms the backup duty: {:?}", out.duty);
+        assert!(out.abs_active.iter().all(|a| !a));
     }
 }
