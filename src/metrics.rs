@@ -370,6 +370,21 @@ pub fn ideal_stop(cfg: &Config, road: &Road, speed_mps: f64, position_m: f64) ->
 
 /// Scores a recorded stop.
 pub fn score(cfg: &Config, road: &Road, trace: &Trace, brake_start_s: f64, target_slip: f64) -> Score {
+    score_with(cfg, road, trace, brake_start_s, target_slip, &|v, x| ideal_stop(cfg, road, v, x))
+}
+
+/// [`score`], with the ideal stop from `ideal(speed_mps, position_m)`
+/// (distance, time), which must give what [`ideal_stop`] gives for this
+/// configuration and road: a matrix runner passes one that remembers it
+/// across the controllers and seeds of a case.
+pub fn score_with(
+    cfg: &Config,
+    road: &Road,
+    trace: &Trace,
+    brake_start_s: f64,
+    target_slip: f64,
+    ideal_of: &dyn Fn(f64, f64) -> (f64, f64),
+) -> Score {
     let samples = &trace.samples[..];
     let dt = trace.period.as_secs_f64();
     let start = samples.iter().position(|s| s.truth.time_s >= brake_start_s - 1e-9).unwrap_or(0);
@@ -378,7 +393,7 @@ pub fn score(cfg: &Config, road: &Road, trace: &Trace, brake_start_s: f64, targe
     let at_brake = if start > 0 { samples[start - 1].truth } else { first };
     let last = samples.last().map(|s| s.truth).unwrap_or_default();
     let ideal = IdealBraking::new(cfg, road);
-    let (ideal_d, ideal_t) = ideal.stop(at_brake.speed_mps, at_brake.distance_m);
+    let (ideal_d, ideal_t) = ideal_of(at_brake.speed_mps, at_brake.distance_m);
     let stopping_distance_m = last.distance_m - at_brake.distance_m;
     let braking = &samples[start..];
     let (z_al, k_m) = if at_brake.speed_mps > R13H_WINDOW_MPS.0 { adhesion(&ideal, braking, dt) } else { (None, None) };

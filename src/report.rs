@@ -61,6 +61,16 @@ impl Report {
         Self::from_trace(&run.scenario, run.controller.name(), &run.config, &run.trace, run.frames, seed, wall_time_s)
     }
 
+    /// [`Self::from_run`] with the ideal stop from `ideal` (see
+    /// [`metrics::score_with`]).
+    pub fn from_run_with(run: &SimRun, seed: u64, wall_time_s: f64, ideal: &dyn Fn(f64, f64) -> (f64, f64)) -> Self {
+        let (sc, cfg) = (&run.scenario, &run.config);
+        let target = cfg.controller.abs.lowest_target_slip();
+        let brake = sc.pedal.first_application_s().unwrap_or(0.0);
+        let s = metrics::score_with(cfg, &sc.road, &run.trace, brake, target, ideal);
+        Self::of_score(sc, run.controller.name(), &run.trace, &s, target, run.frames, seed, wall_time_s)
+    }
+
     /// Scores a recorded trace (in-process or SocketCAN) and builds its report.
     pub fn from_trace(
         scenario: &Scenario,
@@ -74,6 +84,21 @@ impl Report {
         let target = cfg.controller.abs.lowest_target_slip();
         let brake = scenario.pedal.first_application_s().unwrap_or(0.0);
         let s = metrics::score(cfg, &scenario.road, trace, brake, target);
+        Self::of_score(scenario, controller, trace, &s, target, frames, seed, wall_time_s)
+    }
+
+    /// The report of a scored trace.
+    #[allow(clippy::too_many_arguments)]
+    fn of_score(
+        scenario: &Scenario,
+        controller: &str,
+        trace: &Trace,
+        s: &Score,
+        target: f64,
+        frames: FrameCounts,
+        seed: u64,
+        wall_time_s: f64,
+    ) -> Self {
         let samples = &trace.samples;
         let sim_time = samples.last().map_or(0.0, |s| s.truth.time_s);
         let duty_timeouts = samples.windows(2).filter(|w| w[1].duty_timed_out && !w[0].duty_timed_out).count() as u64;
@@ -82,7 +107,7 @@ impl Report {
             controller,
             seed,
             scenario.initial_speed_mps,
-            &s,
+            s,
             target,
             frames,
             sim_time,

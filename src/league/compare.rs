@@ -242,9 +242,41 @@ pub fn run_case(base: &Config, case: &Case, kind: ControllerKind, seed: u64) -> 
     (run, report)
 }
 
-fn run_one(plan: &Plan<'_>, case: &Case, kind: ControllerKind, with_curves: bool) -> Outcome {
+/// The ideal stops of one comparison, remembered per case: the ideal
+/// depends on the vehicle, ECB and plant settings (the case's, the same for
+/// every controller and seed) and on the speed and position at which the
+/// pedal is applied, which are keyed to the bit. Worked out once per case
+/// instead of once per run; the result is the same to the bit.
+#[derive(Debug, Default)]
+struct IdealMemo(std::sync::Mutex<std::collections::HashMap<IdealKey, (f64, f64)>>);
+
+/// Case name, and the speed and position at the pedal's application, as bits.
+type IdealKey = (String, u64, u64);
+
+impl IdealMemo {
+    fn get(&self, case: &Case, cfg: &Config, speed_mps: f64, position_m: f64) -> (f64, f64) {
+        let key = (case.name.clone(), speed_mps.to_bits(), position_m.to_bits());
+        // A poisoned lock only means another run panicked; the map is still
+        // whole (entries are inserted complete), so it is used as it is.
+        if let Some(v) = self.0.lock().unwrap_or_else(|e| e.into_inner()).get(&key) {
+            return *v;
+        }
+        // Computed outside the lock: two threads may both compute a case's
+        // ideal once, with the same result.
+        let v = crate::metrics::ideal_stop(cfg, &case.scenario.road, speed_mps, position_m);
+        self.0.lock().unwrap_or_else(|e| e.into_inner()).insert(key, v);
+        v
+    }
+}
+
+fn run_one(plan: &Plan<'_>, memo: &IdealMemo, case: &Case, kind: ControllerKind, with_curves: bool) -> Outcome {
     let started = Instant::now();
-    let (run, report) = run_case(plan.base, case, kind, plan.seed);
+    let mut cfg = case.config(plan.base);
+    cfg.controller.abs.kind = kind;
+    let sim_started = Instant::now();
+    let run = sim::run(&cfg, &case.scenario, SimOptions { seed: plan.seed, bus_latency_ms: 0 });
+    let wall = sim_started.elapsed().as_secs_f64();
+    let report = Report::from_run_with(&run, plan.seed, wall, &|v, x| memo.get(case, &cfg, v, x));
     let row = Row::of(case, &run, &report);
     let curves = with_curves.then(|| curves(&run, kind.name()));
     Outcome { row, wall_s: started.elapsed().as_secs_f64(), curves, target_slip: run.config.controller.abs.target_slip }
@@ -259,10 +291,11 @@ pub fn run(plan: &Plan<'_>, command: &str, shard: Option<Shard>, with_curves: bo
     let jobs: Vec<(&Case, ControllerKind)> =
         cases.iter().flat_map(|c| plan.controllers.iter().map(move |k| (*c, *k))).collect();
     let bar = progress(jobs.len(), "compare");
+    let memo = IdealMemo::default();
     let outcomes: Vec<Outcome> = jobs
         .par_iter()
         .map(|(case, kind)| {
-            let o = run_one(plan, case, *kind, with_curves);
+            let o = run_one(plan, &memo, case, *kind, with_curves);
             bar.inc(1);
             o
         })
