@@ -229,13 +229,14 @@ fn hold_cpu_dma_latency(us: u32) -> std::io::Result<std::fs::File> {
 /// CPU off `cpu` (the real-time threads, pinned to one CPU each, stay).
 fn keep_other_threads_off(cpu: usize) -> Result<(), String> {
     let size = std::mem::size_of::<libc::cpu_set_t>();
-    // SAFETY: cpu_set_t is plain data; sched_getaffinity fills it for the process's CPUs.
+    // SAFETY: cpu_set_t is plain data; sched_getaffinity fills it.
     let mut all: libc::cpu_set_t = unsafe { std::mem::zeroed() };
-    // SAFETY: `all` is a valid, writable cpu_set_t of `size` bytes; pid 1 is init,
-    // whose mask is every CPU the system lets processes use.
-    if unsafe { libc::sched_getaffinity(1, size, &mut all) } != 0 {
-        // SAFETY: as above, for this thread's own mask.
-        unsafe { libc::sched_getaffinity(0, size, &mut all) };
+    // The CPUs the process may use: those of its main thread (tid = pid),
+    // which the real-time threads are spawned from and which a `taskset`
+    // of the whole process restricts.
+    // SAFETY: `all` is a valid, writable cpu_set_t of `size` bytes; getpid has no preconditions.
+    if unsafe { libc::sched_getaffinity(libc::getpid(), size, &mut all) } != 0 {
+        return Err(format!("--cpu {cpu}: sched_getaffinity failed ({})", std::io::Error::last_os_error()));
     }
     let mut others = all;
     // SAFETY: `cpu` < CPU_SETSIZE (the caller checked it).
