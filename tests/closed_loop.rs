@@ -183,3 +183,27 @@ fn smc_never_lets_a_brake_go_without_cause_on_any_built_in() {
         }
     }
 }
+
+/// The plant's default step (4 linearly implicit substeps per 1 ms) gives
+/// the stop that a 25 times finer step gives: the integration, not the
+/// step size, sets the physics (docs/models.md 2.2). A forward-Euler step
+/// of 0.25 ms would be unstable at the slip floor, and one without the
+/// equilibrium drift made this stop 0.2 % (100 km/h) to 1.1 % (30 km/h) long.
+#[test]
+fn the_default_plant_step_has_converged() {
+    for (name, speed_kph) in [("dry-asphalt", 100.0), ("dry-asphalt", 30.0), ("snow", 100.0), ("wet-jennite", 100.0)] {
+        let distance = |substeps: u32| {
+            let mut cfg = Config::default();
+            cfg.controller.abs.kind = ControllerKind::None;
+            cfg.plant.substeps = substeps;
+            let mut sc = Scenario::load(name).expect("built-in scenario");
+            sc.initial_speed_mps = speed_kph / 3.6;
+            Report::from_run(&sim::run(&cfg, &sc, SimOptions::default()), 0, 0.0).score.stopping_distance_m
+        };
+        let (coarse, fine) = (distance(Config::default().plant.substeps), distance(100));
+        assert!(
+            (coarse / fine - 1.0).abs() < 2e-4,
+            "{name} at {speed_kph} km/h: {coarse} m against {fine} m at 100 substeps"
+        );
+    }
+}
