@@ -368,16 +368,11 @@ pub fn ideal_stop(cfg: &Config, road: &Road, speed_mps: f64, position_m: f64) ->
     IdealBraking::new(cfg, road).stop(speed_mps, position_m)
 }
 
-/// Scores a recorded stop.
-pub fn score(cfg: &Config, road: &Road, trace: &Trace, brake_start_s: f64, target_slip: f64) -> Score {
-    score_with(cfg, road, trace, brake_start_s, target_slip, &|v, x| ideal_stop(cfg, road, v, x))
-}
-
-/// [`score`], with the ideal stop from `ideal(speed_mps, position_m)`
-/// (distance, time), which must give what [`ideal_stop`] gives for this
-/// configuration and road: a matrix runner passes one that remembers it
-/// across the controllers and seeds of a case.
-pub fn score_with(
+/// Scores a recorded stop, with the ideal stop from `ideal_of(speed_mps,
+/// position_m)` (distance, time): [`ideal_stop`] for this configuration and
+/// road, or a matrix runner's memo of it across the controllers and seeds
+/// of a case.
+pub fn score(
     cfg: &Config,
     road: &Road,
     trace: &Trace,

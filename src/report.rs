@@ -62,13 +62,10 @@ impl Report {
     }
 
     /// [`Self::from_run`] with the ideal stop from `ideal` (see
-    /// [`metrics::score_with`]).
+    /// [`metrics::score`]).
     pub fn from_run_with(run: &SimRun, seed: u64, wall_time_s: f64, ideal: &dyn Fn(f64, f64) -> (f64, f64)) -> Self {
-        let (sc, cfg) = (&run.scenario, &run.config);
-        let target = cfg.controller.abs.lowest_target_slip();
-        let brake = sc.pedal.first_application_s().unwrap_or(0.0);
-        let s = metrics::score_with(cfg, &sc.road, &run.trace, brake, target, ideal);
-        Self::of_score(sc, run.controller.name(), &run.trace, &s, target, run.frames, seed, wall_time_s)
+        let name = run.controller.name();
+        Self::scored(&run.scenario, name, &run.config, &run.trace, run.frames, seed, wall_time_s, ideal)
     }
 
     /// Scores a recorded trace (in-process or SocketCAN) and builds its report.
@@ -81,24 +78,25 @@ impl Report {
         seed: u64,
         wall_time_s: f64,
     ) -> Self {
-        let target = cfg.controller.abs.lowest_target_slip();
-        let brake = scenario.pedal.first_application_s().unwrap_or(0.0);
-        let s = metrics::score(cfg, &scenario.road, trace, brake, target);
-        Self::of_score(scenario, controller, trace, &s, target, frames, seed, wall_time_s)
+        let ideal = |v, x| metrics::ideal_stop(cfg, &scenario.road, v, x);
+        Self::scored(scenario, controller, cfg, trace, frames, seed, wall_time_s, &ideal)
     }
 
-    /// The report of a scored trace.
+    /// Scores `trace` with the ideal stop from `ideal` and builds the report.
     #[allow(clippy::too_many_arguments)]
-    fn of_score(
+    fn scored(
         scenario: &Scenario,
         controller: &str,
+        cfg: &Config,
         trace: &Trace,
-        s: &Score,
-        target: f64,
         frames: FrameCounts,
         seed: u64,
         wall_time_s: f64,
+        ideal: &dyn Fn(f64, f64) -> (f64, f64),
     ) -> Self {
+        let target = cfg.controller.abs.lowest_target_slip();
+        let brake = scenario.pedal.first_application_s().unwrap_or(0.0);
+        let s = metrics::score(cfg, &scenario.road, trace, brake, target, ideal);
         let samples = &trace.samples;
         let sim_time = samples.last().map_or(0.0, |s| s.truth.time_s);
         let duty_timeouts = samples.windows(2).filter(|w| w[1].duty_timed_out && !w[0].duty_timed_out).count() as u64;
@@ -107,7 +105,7 @@ impl Report {
             controller,
             seed,
             scenario.initial_speed_mps,
-            s,
+            &s,
             target,
             frames,
             sim_time,

@@ -2,7 +2,7 @@
 //! Issue 10 item 3 in process: what the record and the scores say when the
 //! controller goes silent, and what the controller says when it stops.
 
-use abs_hil::bus::{CanBus, VirtualBus};
+use abs_hil::bus::{CanBus, VirtualBus, VirtualPort};
 use abs_hil::can::codec::{self, Decoded, NodeState};
 use abs_hil::config::Config;
 use abs_hil::node::{self, ControllerNode, Outbox, PlantNode};
@@ -20,38 +20,66 @@ fn long_snow() -> Scenario {
     sc
 }
 
+/// Both nodes of a [`long_snow`] stop on a virtual bus.
+struct Rig {
+    bus: VirtualBus,
+    plant_port: VirtualPort,
+    ctrl_port: VirtualPort,
+    plant: PlantNode,
+    ctrl: ControllerNode,
+    out: Outbox,
+}
+
+impl Rig {
+    fn new(cfg: &Config, sc: &Scenario) -> Self {
+        let bus = VirtualBus::new(0);
+        let (plant_port, ctrl_port) = (bus.port(), bus.port());
+        let (plant, ctrl) = (PlantNode::new(cfg, sc, 1), ControllerNode::new(cfg));
+        Self { bus, plant_port, ctrl_port, plant, ctrl, out: Outbox::default() }
+    }
+
+    /// Tick `now` of both nodes.
+    fn exchange(&mut self, now: Tick) {
+        node::exchange(&mut self.plant, &mut self.ctrl, &mut self.plant_port, &mut self.ctrl_port, now, &mut self.out);
+    }
+
+    /// Tick `now` of the plant alone, on what reached it.
+    fn plant_tick(&mut self, now: Tick) {
+        while let Ok(Some(rx)) = self.plant_port.try_recv() {
+            self.plant.on_frame(&rx, now);
+        }
+        self.plant.tick(now, &mut self.out);
+    }
+
+    /// ABS has held every wheel for a while.
+    fn abs_settled(&self) -> bool {
+        self.plant.truth().time_s > 1.0 && self.ctrl.last.abs_active.iter().all(|a| *a)
+    }
+}
+
 #[test]
 fn abs_time_stops_counting_when_the_controller_goes_silent() {
     let cfg = Config::default();
     let sc = long_snow();
-    let bus = VirtualBus::new(0);
-    let (mut plant_port, mut ctrl_port) = (bus.port(), bus.port());
-    let mut plant = PlantNode::new(&cfg, &sc, 1);
-    let mut ctrl = ControllerNode::new(&cfg);
-    let mut out = Outbox::default();
+    let mut rig = Rig::new(&cfg, &sc);
     let mut trace = Trace::with_capacity(PERIOD_1KHZ, 50_000);
     let mut killed_at_s = None;
     let mut k = 0;
-    while !plant.truth().stopped && k < 40_000 {
+    while !rig.plant.truth().stopped && k < 40_000 {
         let now = Tick::at_1khz(k);
         match killed_at_s {
             None => {
-                node::exchange(&mut plant, &mut ctrl, &mut plant_port, &mut ctrl_port, now, &mut out);
+                rig.exchange(now);
                 // Kill it once ABS has held every wheel for a while.
-                if plant.truth().time_s > 1.0 && ctrl.last.abs_active.iter().all(|a| *a) {
-                    killed_at_s = Some(plant.truth().time_s);
+                if rig.abs_settled() {
+                    killed_at_s = Some(rig.plant.truth().time_s);
                 }
             }
             // The controller is gone: only the plant runs.
-            Some(_) => {
-                while let Ok(Some(rx)) = plant_port.try_recv() {
-                    plant.on_frame(&rx, now);
-                }
-                plant.tick(now, &mut out);
-            }
+            Some(_) => rig.plant_tick(now),
         }
-        trace.record(&plant);
-        bus.advance_ms();
+        trace.record(&rig.plant);
+        rig.bus.advance_ms();
         k += 1;
     }
     let killed_at_s = killed_at_s.expect("ABS became active on every wheel");
@@ -73,28 +101,24 @@ fn abs_time_stops_counting_when_the_controller_goes_silent() {
     let last = trace.samples.last().unwrap();
     assert!(last.abs_active.iter().all(|a| !a));
     assert!(last.torque_cmd_nm.iter().all(|t| *t == 0.0), "{:?}", last.torque_cmd_nm);
-    assert!(plant.telemetry.status.abs_mode.iter().all(|a| !a));
+    assert!(rig.plant.telemetry.status.abs_mode.iter().all(|a| !a));
 }
 
 #[test]
 fn the_safe_stop_status_frame_clears_the_abs_mode_bits() {
     let cfg = Config::default();
     let sc = long_snow();
-    let bus = VirtualBus::new(0);
-    let (mut plant_port, mut ctrl_port) = (bus.port(), bus.port());
-    let mut plant = PlantNode::new(&cfg, &sc, 1);
-    let mut ctrl = ControllerNode::new(&cfg);
-    let mut out = Outbox::default();
+    let mut rig = Rig::new(&cfg, &sc);
     let mut k = 0;
-    while !(plant.truth().time_s > 1.0 && ctrl.last.abs_active.iter().all(|a| *a)) {
-        node::exchange(&mut plant, &mut ctrl, &mut plant_port, &mut ctrl_port, Tick::at_1khz(k), &mut out);
-        bus.advance_ms();
+    while !rig.abs_settled() {
+        rig.exchange(Tick::at_1khz(k));
+        rig.bus.advance_ms();
         k += 1;
         assert!(k < 20_000, "ABS never active on every wheel");
     }
-    ctrl.shutdown(&mut out);
+    rig.ctrl.shutdown(&mut rig.out);
     let mut status = None;
-    for f in out.iter() {
+    for f in rig.out.iter() {
         match codec::decode(f).unwrap() {
             Decoded::Status(s) => status = Some(s),
             Decoded::Duty(d) => {
@@ -102,18 +126,15 @@ fn the_safe_stop_status_frame_clears_the_abs_mode_bits() {
             }
             other => panic!("unexpected frame on shutdown: {other:?}"),
         }
-        ctrl_port.send(f).unwrap();
+        rig.ctrl_port.send(f).unwrap();
     }
     let status = status.expect("a status frame on shutdown");
     assert_eq!(status.state, NodeState::SafeStop);
     assert!(status.abs_mode.iter().all(|a| !a), "SafeStop still says ABS: {:?}", status.abs_mode);
     // The plant records it so.
-    bus.advance_ms();
-    let now = Tick::at_1khz(k);
-    while let Ok(Some(rx)) = plant_port.try_recv() {
-        plant.on_frame(&rx, now);
-    }
-    plant.tick(now, &mut out);
-    assert_eq!(plant.telemetry.status.state, NodeState::SafeStop);
-    assert!(plant.telemetry.abs_active.iter().all(|a| !a) && plant.telemetry.status.abs_mode.iter().all(|a| !a));
+    rig.bus.advance_ms();
+    rig.plant_tick(Tick::at_1khz(k));
+    let t = &rig.plant.telemetry;
+    assert_eq!(t.status.state, NodeState::SafeStop);
+    assert!(t.abs_active.iter().all(|a| !a) && t.status.abs_mode.iter().all(|a| !a));
 }
