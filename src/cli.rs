@@ -289,6 +289,9 @@ pub enum Error {
     /// A calibration command (`fit-ecb`).
     #[error(transparent)]
     Calib(#[from] crate::calib::CalibError),
+    /// A rig-profile command.
+    #[error(transparent)]
+    Rig(#[from] crate::rig::cmd::RigCmdError),
     /// Starting the tokio runtime.
     #[error("tokio runtime: {0}")]
     Runtime(std::io::Error),
@@ -306,6 +309,7 @@ impl Error {
             Self::League(e) => e.exit_code(),
             Self::Log(e) => e.exit_code(),
             Self::Calib(e) => e.exit_code(),
+            Self::Rig(e) => e.exit_code(),
             Self::Runtime(_) => 1,
         }
     }

@@ -96,21 +96,25 @@ fn special_kind(file_type: std::fs::FileType) -> Option<&'static str> {
 /// without waiting for a writer); the read is bounded whatever the metadata
 /// says.
 pub fn read_text(path: &Path) -> Result<String, InputError> {
+    read_text_limited(path, MAX_INPUT_BYTES)
+}
+
+/// [`read_text`] with another size limit (a rig's DBC may be larger than a
+/// scenario).
+pub fn read_text_limited(path: &Path, limit_bytes: u64) -> Result<String, InputError> {
     let io = |source| InputError::Io { path: path.into(), source };
     let refuse = |meta: &std::fs::Metadata| match special_kind(meta.file_type()) {
         Some(kind) => Err(InputError::NotAFile { path: path.into(), kind }),
-        None if meta.len() > MAX_INPUT_BYTES => {
-            Err(InputError::TooLarge { path: path.into(), limit_bytes: MAX_INPUT_BYTES })
-        }
+        None if meta.len() > limit_bytes => Err(InputError::TooLarge { path: path.into(), limit_bytes }),
         None => Ok(()),
     };
     refuse(&std::fs::metadata(path).map_err(io)?)?;
     let file = std::fs::OpenOptions::new().read(true).custom_flags(libc::O_NONBLOCK).open(path).map_err(io)?;
     refuse(&file.metadata().map_err(io)?)?;
     let mut bytes = Vec::new();
-    file.take(MAX_INPUT_BYTES + 1).read_to_end(&mut bytes).map_err(io)?;
-    if bytes.len() as u64 > MAX_INPUT_BYTES {
-        return Err(InputError::TooLarge { path: path.into(), limit_bytes: MAX_INPUT_BYTES });
+    file.take(limit_bytes + 1).read_to_end(&mut bytes).map_err(io)?;
+    if bytes.len() as u64 > limit_bytes {
+        return Err(InputError::TooLarge { path: path.into(), limit_bytes });
     }
     String::from_utf8(bytes).map_err(|e| {
         let valid = e.utf8_error().valid_up_to();

@@ -43,6 +43,7 @@ pub mod plausibility;
 pub mod plot;
 pub mod report;
 pub mod results;
+pub mod rig;
 #[allow(unsafe_code)] // libc calls for clock_nanosleep, SCHED_FIFO, affinity, mlockall; each has a SAFETY note
 pub mod rt;
 pub mod scenario;

@@ -139,6 +139,9 @@ enum Command {
     Log(abs_hil::logcmd::LogCommand),
     #[command(flatten)]
     Calib(abs_hil::calib::CalibCommand),
+    /// Rig profiles: a rig's own DBC and message set (docs/hil.md).
+    #[command(subcommand)]
+    Rig(abs_hil::rig::cmd::RigCommand),
 }
 
 fn init_logging() {
@@ -227,17 +230,11 @@ fn run(command: Command) -> Result<(), Error> {
         }
         Command::League(league) => Ok(league.run()?),
         Command::Config => Ok(output::print(&Config::default().to_toml())?),
-        Command::Scenarios => {
-            let list: String = scenario::BUILTINS
-                .iter()
-                .chain(scenario::RIGS)
-                .map(|(name, desc)| format!("{name:<16} {desc}\n"))
-                .collect();
-            Ok(output::print(&list)?)
-        }
+        Command::Scenarios => Ok(output::print(&scenario::listing())?),
         Command::CanSpec => Ok(output::print(&can::spec_markdown())?),
         Command::Log(cmd) => Ok(cmd.run()?),
         Command::Calib(cmd) => Ok(cmd.run()?),
+        Command::Rig(cmd) => Ok(cmd.run()?),
     }
 }
 

@@ -137,6 +137,12 @@ pub const RANGES: &[Range] = &[
 /// error, not silently cut).
 pub const SHAPES: &[Shape] = &[Shape { key: "pedal.points[]", len: 2 }, Shape { key: "road[].burckhardt", len: 3 }];
 
+/// The built-in scenarios, one per line with its description
+/// (`abs-hil scenarios`).
+pub fn listing() -> String {
+    BUILTINS.iter().chain(RIGS).map(|(name, desc)| format!("{name:<16} {desc}\n")).collect()
+}
+
 /// Default run length when a file gives none.
 pub const DEFAULT_MAX_TIME_S: f64 = 15.0;
 

@@ -26,6 +26,19 @@ pub fn crc(data_id: u16, payload: &[u8]) -> u8 {
     digest.finalize()
 }
 
+/// CRC of a payload whose CRC sits in byte `crc_byte`: the data ID (low,
+/// high), then every other byte in order. With `crc_byte` 0 it is [`crc`].
+pub fn crc_except(data_id: u16, payload: &[u8], crc_byte: usize) -> u8 {
+    let mut digest = CRC8.digest();
+    digest.update(&data_id.to_le_bytes());
+    let cut = crc_byte.min(payload.len());
+    digest.update(&payload[..cut]);
+    if cut < payload.len() {
+        digest.update(&payload[cut + 1..]);
+    }
+    digest.finalize()
+}
+
 /// Transmit side: hands out the next alive counter.
 #[derive(Debug, Clone, Default)]
 pub struct E2eSender {
@@ -35,8 +48,13 @@ pub struct E2eSender {
 impl E2eSender {
     /// The counter to put in the next frame, then advances.
     pub fn next_counter(&mut self) -> u8 {
-        let c = self.next;
-        self.next = if c >= COUNTER_MAX { 0 } else { c + 1 };
+        self.next_counter_to(COUNTER_MAX)
+    }
+
+    /// The next counter of a counter that wraps to 0 after `max`.
+    pub fn next_counter_to(&mut self, max: u8) -> u8 {
+        let c = self.next.min(max);
+        self.next = if c >= max { 0 } else { c + 1 };
         c
     }
 }

@@ -7,6 +7,10 @@
 pub mod codec;
 pub mod e2e;
 pub mod frame;
+pub mod plan;
+pub mod rig;
+pub mod signals;
+pub mod units;
 
 pub use codec::{CodecError, Decoded};
 pub use e2e::{E2eCheck, E2eReceiver, E2eSender, E2eStats};
@@ -61,14 +65,21 @@ impl Scaling {
     /// The raw range: the DBC's `[min, max]` in whole steps (`max` with a
     /// 1e-9 step of tolerance), saturated to the bit width.
     pub fn raw_bounds(&self) -> (i64, i64) {
-        let (lo_bits, hi_bits) = if self.signed {
-            (-(1i64 << (self.bits - 1)), (1i64 << (self.bits - 1)) - 1)
-        } else {
-            (0, (1i64 << self.bits) - 1)
-        };
+        let (lo_bits, hi_bits) = self.bit_range();
         let lo = (((self.min - self.offset) / self.factor).ceil() as i64).max(lo_bits);
         let hi = (((self.max - self.offset) / self.factor + 1e-9).floor() as i64).min(hi_bits);
         (lo, hi)
+    }
+
+    /// The raw values the bit width holds (64-bit unsigned signals are held
+    /// up to `i64::MAX`).
+    pub fn bit_range(&self) -> (i64, i64) {
+        match (self.signed, self.bits) {
+            (true, b) if b >= 64 => (i64::MIN, i64::MAX),
+            (true, b) => (-(1i64 << (b - 1)), (1i64 << (b - 1)) - 1),
+            (false, b) if b >= 63 => (0, i64::MAX),
+            (false, b) => (0, (1i64 << b) - 1),
+        }
     }
 
     /// The raw value nearest to `value` (halves away from zero), saturated

@@ -1,0 +1,343 @@
+#![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
+//! Rig profiles and the packing plan: every signal of the example rig's DBC
+//! round-trips, our plan packs our DBC exactly as dbc-codegen does, our own
+//! DBC as a profile gives the built-in frames to the byte, and every class
+//! of bad profile is refused with exit 2, naming the file and the key.
+
+use abs_hil::can::plan::{Encoding, Plan};
+use abs_hil::can::{messages as m, E2eSender};
+use abs_hil::rig::{profile, Group, Rig, Values, SIGNALS};
+use embedded_can::Frame;
+use proptest::prelude::*;
+use std::path::Path;
+use std::process::Command;
+
+const EXAMPLE: &str = "docs/examples/rig/brake_ecu.toml";
+const EXAMPLE_DBC: &str = "docs/examples/rig/brake_ecu.dbc";
+
+fn example_plan() -> Plan {
+    Plan::from_dbc(&std::fs::read_to_string(EXAMPLE_DBC).unwrap(), EXAMPLE_DBC).unwrap()
+}
+
+/// A raw value of a signal inside its DBC range, from a random u64.
+fn raw_in_range(sc: &abs_hil::can::Scaling, r: u64) -> i64 {
+    let span = (sc.raw_max as i128 - sc.raw_min as i128 + 1) as u128;
+    (sc.raw_min as i128 + (u128::from(r) % span) as i128) as i64
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+
+    /// Every signal of every message of the example DBC (Motorola and Intel,
+    /// signed, a 29-bit identifier, a multiplexed message, a float) holds
+    /// any in-range value through encode and decode, and writing one signal
+    /// never disturbs another.
+    #[test]
+    fn every_example_signal_round_trips(seeds in proptest::collection::vec(any::<u64>(), 16), fill in any::<u8>()) {
+        let plan = example_plan();
+        for msg in &plan.messages {
+            let muxes: Vec<Option<u64>> = match msg.multiplexor {
+                None => vec![None],
+                Some(_) => {
+                    let mut v: Vec<u64> = msg.signals.iter().filter_map(|s| s.mux).collect();
+                    v.dedup();
+                    v.into_iter().map(Some).collect()
+                }
+            };
+            for mux in muxes {
+                let mut data = vec![fill; msg.size];
+                let carried: Vec<usize> = (0..msg.signals.len())
+                    .filter(|&i| msg.signals[i].mux.is_none() || msg.signals[i].mux == mux)
+                    .filter(|&i| Some(i) != msg.multiplexor)
+                    .collect();
+                if let (Some(x), Some(v)) = (msg.multiplexor, mux) {
+                    msg.signals[x].put_raw(&mut data, v);
+                }
+                let mut want = Vec::new();
+                for (k, &i) in carried.iter().enumerate() {
+                    let s = &msg.signals[i];
+                    let value = match s.encoding {
+                        Encoding::Integer => s.scaling.physical(raw_in_range(&s.scaling, seeds[k % seeds.len()])),
+                        _ => (seeds[k % seeds.len()] % 2_000_001) as f64 / 1000.0 - 1000.0,
+                    };
+                    s.encode(&mut data, value);
+                    want.push((i, value));
+                }
+                for (i, value) in want {
+                    let s = &msg.signals[i];
+                    let got = s.decode(&data);
+                    let tol = if s.encoding == Encoding::Integer { s.scaling.factor.abs() * 1e-6 } else { value.abs() * 1e-6 };
+                    prop_assert!((got - value).abs() <= tol, "{}.{}: wrote {value}, read {got}", msg.name, s.name);
+                    prop_assert!(msg.carries(i, &data));
+                }
+            }
+        }
+    }
+
+    /// Our packing plan writes our own DBC's frames exactly as the
+    /// dbc-codegen types do (the independent, generated implementation), for
+    /// random raw values of every signal.
+    #[test]
+    fn our_plan_packs_our_dbc_as_dbc_codegen_does(raws in proptest::collection::vec(any::<u64>(), 24)) {
+        let plan = Plan::from_dbc(include_str!("../dbc/abs_hil.dbc"), "abs_hil.dbc").unwrap();
+        for msg in &plan.messages {
+            let mut ours = vec![0u8; msg.size];
+            for (k, s) in msg.signals.iter().enumerate() {
+                let raw = raw_in_range(&s.scaling, raws[k % raws.len()]);
+                s.put_raw(&mut ours, raw as u64);
+            }
+            let id = embedded_can::Id::Standard(embedded_can::StandardId::new(msg.id as u16).unwrap());
+            // dbc-codegen decodes our bytes back to the same raw values.
+            let theirs = m::Messages::from_can_message(id, &ours).unwrap();
+            let again = match theirs {
+                m::Messages::WheelSpeeds(f) => f.raw().to_vec(),
+                m::Messages::EcbCurrents(f) => f.raw().to_vec(),
+                m::Messages::ChassisSensors(f) => f.raw().to_vec(),
+                m::Messages::PwmDuty(f) => f.raw().to_vec(),
+                m::Messages::ControllerStatus(f) => f.raw().to_vec(),
+                m::Messages::ControllerTorque(f) => f.raw().to_vec(),
+                m::Messages::WheelTorques(f) => f.raw().to_vec(),
+                m::Messages::VehicleTruth(f) => f.raw().to_vec(),
+            };
+            prop_assert_eq!(&again, &ours);
+            // And field by field: a dbc-codegen raw getter reads what the plan wrote.
+            if let m::Messages::WheelSpeeds(f) = m::Messages::from_can_message(id, &ours).unwrap() {
+                let (_, s) = msg.signal("SpeedRl").unwrap();
+                prop_assert_eq!(u64::from(f.speed_rl_raw_val()), s.get_raw(&ours));
+            }
+            if let m::Messages::ChassisSensors(f) = m::Messages::from_can_message(id, &ours).unwrap() {
+                let (_, s) = msg.signal("LongAccel").unwrap();
+                prop_assert_eq!(i64::from(f.long_accel_raw_val()), s.layout.get(&ours));
+            }
+            if let m::Messages::ControllerStatus(f) = m::Messages::from_can_message(id, &ours).unwrap() {
+                let (_, s) = msg.signal("SlipRr").unwrap();
+                prop_assert_eq!(u64::from(f.slip_rr_raw_val()), s.get_raw(&ours));
+            }
+        }
+    }
+
+    /// Our own DBC read as a rig profile file encodes every group to the
+    /// same bytes as the built-in profile, and decodes them to the same
+    /// values.
+    #[test]
+    fn our_dbc_as_a_profile_is_the_builtin_to_the_byte(vals in proptest::collection::vec(-50.0f64..300.0, SIGNALS.len())) {
+        let file = profile::load(Path::new("docs/examples/rig/abs_hil.toml"), 0.385).unwrap();
+        let builtin = Rig::builtin();
+        let mut v = Values::default();
+        v.0.copy_from_slice(&vals);
+        for g in Group::ALL {
+            let (mut t1, mut t2) = (E2eSender::default(), E2eSender::default());
+            for _ in 0..3 {
+                let a = builtin.encode(g, &v, Some(&mut t1)).unwrap();
+                let b = file.encode(g, &v, Some(&mut t2)).unwrap();
+                prop_assert_eq!(a, b, "{:?}", g);
+                prop_assert_eq!(builtin.decode(&a).unwrap(), file.decode(&b).unwrap());
+            }
+        }
+    }
+}
+
+#[test]
+fn the_example_profile_converts_units_and_protects_its_frames() {
+    let rig = profile::load(Path::new(EXAMPLE), 0.385).unwrap();
+    let mut v = Values::default();
+    // 100 km/h on a 0.385 m wheel.
+    let omega = 100.0 / 3.6 / 0.385;
+    v.set_wheels(abs_hil::rig::Sig::WheelSpeedFl, [omega; 4]);
+    let mut tx = E2eSender::default();
+    let f = rig.encode(Group::WheelSpeeds, &v, Some(&mut tx)).unwrap();
+    assert_eq!(f.raw_id(), 0x1A0);
+    // WS_FL, big-endian, 0.05 km/h per bit: 2000 = 0x7D0 in the first 12 bits.
+    assert_eq!((f.data()[0], f.data()[1] >> 4), (0x7D, 0x0));
+    let mut back = Values::default();
+    rig.decode_values(&f, &mut back).unwrap();
+    assert!((back.get(abs_hil::rig::Sig::WheelSpeedRr) - omega).abs() < 0.05 / 3.6 / 0.385);
+    // The CRC in the last byte covers the data ID and the other seven bytes.
+    assert_eq!(f.data()[7], abs_hil::can::e2e::crc_except(0x01A0, f.data(), 7));
+    // The duty command goes on a 29-bit identifier, its counter runs to 255.
+    v.set_wheels(abs_hil::rig::Sig::DutyFl, [0.5; 4]);
+    let d = rig.encode(Group::Duty, &v, Some(&mut tx)).unwrap();
+    assert!(d.is_extended());
+    assert_eq!(d.raw_id(), 0x18FF_1020);
+    assert_eq!(d.data()[0], 100, "50 % at 0.5 % per bit");
+    let (mi, _) = rig.plan.message("ECB_CMD").unwrap();
+    assert_eq!(rig.e2e(mi).unwrap().counter_max, 255);
+    // Optional groups the rig leaves out are not sent.
+    assert!(rig.encode(Group::Truth, &v, None).is_none());
+    assert_eq!(rig.cycle_ms(rig.plan.message("ECU_STATUS").unwrap().0), 50, "the profile's override");
+    assert_eq!(rig.cycle_ms(rig.plan.message("WHL_SPD").unwrap().0), 10, "the DBC's GenMsgCycleTime");
+}
+
+/// Runs `abs-hil rig check` on a profile written next to a copy of the
+/// example DBC; returns the exit code and stderr.
+fn check(profile_text: &str) -> (i32, String) {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::copy(EXAMPLE_DBC, dir.path().join("brake_ecu.dbc")).unwrap();
+    let p = dir.path().join("bad.toml");
+    std::fs::write(&p, profile_text).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_abs-hil")).args(["rig", "check"]).arg(&p).output().unwrap();
+    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+fn example_with(from: &str, to: &str) -> String {
+    let text = std::fs::read_to_string(EXAMPLE).unwrap();
+    assert!(text.contains(from), "{from}");
+    text.replacen(from, to, 1)
+}
+
+#[test]
+fn every_class_of_bad_profile_exits_2_naming_the_file_and_key() {
+    let cases: Vec<(String, &str, &str)> = vec![
+        (
+            example_with("\"WHL_SPD\", signal = \"WS_FL\"", "\"WHEELS\", signal = \"WS_FL\""),
+            "signals.wheel_speed_fl",
+            "not in",
+        ),
+        (example_with("signal = \"WS_FR\"", "signal = \"WS_FX\""), "signals.wheel_speed_fr", "no signal \"WS_FX\""),
+        (
+            example_with("signal = \"I_RR\"", "signal = \"I_RL\""),
+            "signals.ecb_current_rr",
+            "already mapped to ecb_current_rl",
+        ),
+        (example_with("brake_pedal = {", "# brake_pedal = {"), "signals.brake_pedal", "required"),
+        (
+            example_with("unit = \"mA\" }\necb_current_fr", "unit = \"km/h\" }\necb_current_fr"),
+            "signals.ecb_current_fl",
+            "unit \"km/h\"",
+        ),
+        (example_with("long_accel = {", "lateral_accel = {"), "signals.lateral_accel", "not a signal"),
+        (example_with("profile = \"counter\"", "profile = \"crc16\""), "e2e.CHASSIS.profile", "one of none"),
+        (example_with("crc = \"CMD_CRC\"", "crc = \"CMD_ALIVE\""), "e2e.ECB_CMD.crc", "the counter too"),
+        (example_with("crc = \"WS_CRC\"", "crc = \"WS_FL\""), "e2e.WHL_SPD", "also mapped"),
+        (example_with("ECU_STATUS = 50", "ECU_STATUS = 0"), "cycle_ms.ECU_STATUS", "outside 1 to 10000"),
+        (example_with("data_id = 0x0BEE", "data_id = 70000"), "e2e.ECB_CMD.data_id", "outside 0 to 65535"),
+        (example_with("dbc = \"brake_ecu.dbc\"", "dbc = \"missing.dbc\""), "dbc", "missing.dbc"),
+        (example_with("bitrate_bps = 500000", "bitrate_bps = 1"), "bitrate_bps", "outside"),
+        // The wheel speeds split over two messages.
+        (
+            example_with(
+                "{ message = \"WHL_SPD\", signal = \"WS_RR\"",
+                "{ message = \"ECU_DIAG\", signal = \"SUPPLY_V\"",
+            ),
+            "signals.wheel_speed_rr",
+            "must all be in one message",
+        ),
+    ];
+    for (text, key, problem) in cases {
+        let (code, err) = check(&text);
+        assert_eq!(code, 2, "{key}: {err}");
+        assert!(err.contains("bad.toml") || err.contains("missing.dbc"), "{key}: names the file: {err}");
+        assert!(err.contains(key), "{key}: names the key: {err}");
+        assert!(err.contains(problem), "{key}: says {problem:?}: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+    }
+}
+
+#[test]
+fn a_bad_dbc_is_an_error_with_its_line() {
+    let dbc = std::fs::read_to_string(EXAMPLE_DBC).unwrap().replace("WS_RR : 35|12@0+", "WS_RR : 60|12@0+");
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("brake_ecu.dbc"), dbc).unwrap();
+    let p = dir.path().join("p.toml");
+    std::fs::copy(EXAMPLE, &p).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_abs-hil")).args(["rig", "check"]).arg(&p).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("brake_ecu.dbc:20: signal WHL_SPD.WS_RR"), "{err}");
+}
+
+#[test]
+fn rig_check_prints_the_frame_table_and_bus_load() {
+    let out = Command::new(env!("CARGO_BIN_EXE_abs-hil")).args(["rig", "check", EXAMPLE]).output().unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.contains("| 0x18FF1020 | ECB_CMD | 8 | 1 | controller | Duty |"), "{text}");
+    assert!(text.contains("| 0x1A0 | WHL_SPD | 8 | 10 | plant | WheelSpeeds |"), "{text}");
+    // 160 bits per ms + 135/10 + 115/5 + 95/20 + 75/50 per ms at 500 kbit/s.
+    let load = (160.0 + 13.5 + 23.0 + 4.75 + 1.5) / 500.0 * 100.0;
+    assert!(text.contains(&format!("worst-case bus load at 500 kbit/s: {load:.1} %")), "{text}");
+}
+
+#[test]
+fn the_template_of_the_example_dbc_is_a_valid_profile() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::copy(EXAMPLE_DBC, dir.path().join("brake_ecu.dbc")).unwrap();
+    let out = dir.path().join("t.toml");
+    let bin = env!("CARGO_BIN_EXE_abs-hil");
+    let st = Command::new(bin)
+        .args(["rig", "template"])
+        .arg(dir.path().join("brake_ecu.dbc"))
+        .arg("--out")
+        .arg(&out)
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let text = std::fs::read_to_string(&out).unwrap();
+    for key in SIGNALS.iter().filter(|s| s.required).map(|s| s.key) {
+        assert!(text.lines().any(|l| l.starts_with(&format!("{key} = "))), "{key} matched:\n{text}");
+    }
+    let chk = Command::new(bin).args(["rig", "check"]).arg(&out).output().unwrap();
+    assert!(chk.status.success(), "{}", String::from_utf8_lossy(&chk.stderr));
+    // It never overwrites.
+    let again = Command::new(bin).args(["rig", "template", EXAMPLE_DBC, "--out"]).arg(&out).output().unwrap();
+    assert_ne!(again.status.code(), Some(0));
+}
+
+#[test]
+fn docs_can_md_lists_the_signals_a_profile_maps() {
+    let doc = std::fs::read_to_string("docs/can.md").unwrap();
+    assert!(doc.contains(profile::keys_markdown().trim()), "docs/can.md is stale: paste `abs-hil rig signals` into it");
+}
+
+/// Writes encoding vectors of the example DBC for
+/// `tests/interop/rig_cantools.py` (run by tests/interop/run_rig.sh), which
+/// checks them against cantools byte for byte: for each message (and each
+/// multiplexor value), random in-range raw values of every signal, their
+/// physical values and our bytes. Without `ABS_HIL_INTEROP_DIR` it does
+/// nothing.
+#[test]
+fn interop_write_rig_vectors() {
+    let Some(dir) = std::env::var_os("ABS_HIL_INTEROP_DIR").map(std::path::PathBuf::from) else { return };
+    std::fs::create_dir_all(&dir).unwrap();
+    let plan = example_plan();
+    let mut state = 0x2545_F491_4F6C_DD1Du64;
+    let mut next = || {
+        // xorshift64*: reproducible vectors without a dependency.
+        state ^= state >> 12;
+        state ^= state << 25;
+        state ^= state >> 27;
+        state.wrapping_mul(0x2545_F491_4F6C_DD1D)
+    };
+    let mut out = Vec::new();
+    for _ in 0..200 {
+        for msg in &plan.messages {
+            let muxes: Vec<Option<u64>> = match msg.multiplexor {
+                None => vec![None],
+                Some(_) => msg.signals.iter().filter_map(|s| s.mux).map(Some).collect(),
+            };
+            for mux in muxes {
+                let mut data = vec![0u8; msg.size];
+                let mut values = serde_json::Map::new();
+                for s in &msg.signals {
+                    if s.mux.is_some() && s.mux != mux {
+                        continue;
+                    }
+                    let v = if Some(s.name.as_str()) == msg.multiplexor.map(|x| msg.signals[x].name.as_str()) {
+                        mux.unwrap_or(0) as f64
+                    } else if s.encoding == Encoding::Integer {
+                        s.scaling.physical(raw_in_range(&s.scaling, next()))
+                    } else {
+                        // A float that f32 holds exactly.
+                        ((next() % 100_000) as f64 - 50_000.0) / 64.0
+                    };
+                    s.encode(&mut data, v);
+                    values.insert(s.name.clone(), serde_json::json!(v));
+                }
+                let hex: String = data.iter().map(|b| format!("{b:02x}")).collect();
+                out.push(serde_json::json!({ "message": msg.name, "values": values, "data": hex }));
+            }
+        }
+    }
+    assert!(out.len() > 1000);
+    std::fs::write(dir.join("rig_vectors.json"), serde_json::to_string(&out).unwrap()).unwrap();
+}
