@@ -292,6 +292,9 @@ pub enum Error {
     /// A rig-profile command.
     #[error(transparent)]
     Rig(#[from] crate::rig::cmd::RigCmdError),
+    /// A scenario suite: a bad suite, or failed cases.
+    #[error(transparent)]
+    Suite(#[from] crate::suite::SuiteError),
     /// Starting the tokio runtime.
     #[error("tokio runtime: {0}")]
     Runtime(std::io::Error),
@@ -310,6 +313,7 @@ impl Error {
             Self::Log(e) => e.exit_code(),
             Self::Calib(e) => e.exit_code(),
             Self::Rig(e) => e.exit_code(),
+            Self::Suite(e) => e.exit_code(),
             Self::Runtime(_) => 1,
         }
     }

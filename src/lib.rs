@@ -49,6 +49,7 @@ pub mod rt;
 pub mod scenario;
 pub mod sim;
 pub mod stats;
+pub mod suite;
 pub mod time;
 pub mod trace;
 pub mod vehicle;

@@ -139,6 +139,8 @@ enum Command {
     Log(abs_hil::logcmd::LogCommand),
     #[command(flatten)]
     Calib(abs_hil::calib::CalibCommand),
+    /// Run a scenario suite with pass/fail verdicts and JUnit XML for CI.
+    Suite(abs_hil::suite::cmd::SuiteArgs),
     /// Rig profiles: a rig's own DBC and message set (docs/hil.md).
     #[command(subcommand)]
     Rig(abs_hil::rig::cmd::RigCommand),
@@ -235,6 +237,7 @@ fn run(command: Command) -> Result<(), Error> {
         Command::Log(cmd) => Ok(cmd.run()?),
         Command::Calib(cmd) => Ok(cmd.run()?),
         Command::Rig(cmd) => Ok(cmd.run()?),
+        Command::Suite(args) => Ok(args.run()?),
     }
 }
 

@@ -4,6 +4,6 @@ VENV="${VENV:-target/interop-venv}"
 if [ ! -x "$VENV/bin/python" ]; then
   python3 -m venv "$VENV"
 fi
-"$VENV/bin/python" -c "import can, cantools, asammdf" 2>/dev/null \
-  || "$VENV/bin/pip" install -q --disable-pip-version-check python-can cantools asammdf
+"$VENV/bin/python" -c "import can, cantools, asammdf, xmlschema, junitparser" 2>/dev/null \
+  || "$VENV/bin/pip" install -q --disable-pip-version-check python-can cantools asammdf xmlschema junitparser
 export VENV
