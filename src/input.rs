@@ -123,6 +123,40 @@ pub fn read_text_limited(path: &Path, limit_bytes: u64) -> Result<String, InputE
     })
 }
 
+/// A TOML input file read and parsed into `T`, with the lines of its keys.
+#[derive(Debug)]
+pub struct TomlFile<T> {
+    /// The parsed file.
+    pub value: T,
+    text: String,
+    entries: Vec<Entry>,
+}
+
+impl<T> TomlFile<T> {
+    /// 1-based line of a key path (e.g. `case[2].scenario`), or of the
+    /// nearest enclosing table written in the file; 0 when none is.
+    pub fn line(&self, key: &str) -> usize {
+        offset_of(&self.entries, key).map_or(0, |o| line_of(&self.text, o))
+    }
+}
+
+/// Reads a TOML input file ([`read_text`]) and parses it into `T`; a syntax
+/// or schema error names the file and line.
+pub fn read_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<TomlFile<T>, InputError> {
+    let text = read_text(path)?;
+    let entries = entries_of_text(&text).map_err(|(pos, message)| InputError::Invalid {
+        path: path.into(),
+        line: line_of(&text, pos),
+        message,
+    })?;
+    let value: T = toml::from_str(&text).map_err(|e| InputError::Invalid {
+        path: path.into(),
+        line: e.span().map_or(0, |s| line_of(&text, s.start)),
+        message: e.message().trim().to_string(),
+    })?;
+    Ok(TomlFile { value, text, entries })
+}
+
 /// One end of a [`Range`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Bound {

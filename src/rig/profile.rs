@@ -88,23 +88,14 @@ type LineOf<'a> = &'a dyn Fn(&str) -> usize;
 impl Profile {
     /// Reads a profile and its DBC.
     pub fn read(path: &Path) -> Result<Self, RigError> {
-        let text = input::read_text(path)?;
-        let entries = input::entries_of_text(&text).map_err(|(pos, message)| InputError::Invalid {
-            path: path.into(),
-            line: input::line_of(&text, pos),
-            message,
-        })?;
-        let line = |key: &str| input::offset_of(&entries, key).map_or(0, |o| input::line_of(&text, o));
-        let file: File = toml::from_str(&text).map_err(|e| InputError::Invalid {
-            path: path.into(),
-            line: e.span().map_or(0, |s| input::line_of(&text, s.start)),
-            message: e.message().trim().to_string(),
-        })?;
+        let toml: input::TomlFile<File> = input::read_toml(path)?;
+        let line = |key: &str| toml.line(key);
+        let file = &toml.value;
         let mapping = Mapping {
-            signals: signals_of(&file, path, &line)?,
-            e2e: e2e_of(&file, path, &line)?,
-            cycle_ms: cycles_of(&file, path, &line)?,
-            bitrate_bps: bitrate_of(&file, path, &line)?,
+            signals: signals_of(file, path, &line)?,
+            e2e: e2e_of(file, path, &line)?,
+            cycle_ms: cycles_of(file, path, &line)?,
+            bitrate_bps: bitrate_of(file, path, &line)?,
         };
         let dbc_path = path.parent().unwrap_or(Path::new(".")).join(&file.dbc);
         let dbc_text = input::read_text_limited(&dbc_path, MAX_DBC_BYTES).map_err(|e| match e {

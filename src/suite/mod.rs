@@ -183,18 +183,9 @@ fn check_criteria(c: &Criteria, key: &str) -> Result<(), (String, String)> {
 impl Suite {
     /// Reads a suite file; scenario files it names are relative to it.
     pub fn load(path: &Path) -> Result<Self, SuiteError> {
-        let text = input::read_text(path)?;
-        let entries = input::entries_of_text(&text).map_err(|(pos, message)| InputError::Invalid {
-            path: path.into(),
-            line: input::line_of(&text, pos),
-            message,
-        })?;
-        let line = |key: &str| input::offset_of(&entries, key).map_or(0, |o| input::line_of(&text, o));
-        let file: File = toml::from_str(&text).map_err(|e| InputError::Invalid {
-            path: path.into(),
-            line: e.span().map_or(0, |s| input::line_of(&text, s.start)),
-            message: e.message().trim().to_string(),
-        })?;
+        let toml: input::TomlFile<File> = input::read_toml(path)?;
+        let line = |key: &str| toml.line(key);
+        let file = &toml.value;
         let bad =
             |key: String, problem: String| SuiteError::Invalid { path: path.into(), line: line(&key), key, problem };
         if file.case.is_empty() || file.case.len() > MAX_CASES {
@@ -228,7 +219,7 @@ impl Suite {
             });
         }
         let stem = path.file_stem().map_or_else(|| "suite".into(), |s| s.to_string_lossy().into_owned());
-        Ok(Self { name: file.name.unwrap_or(stem), path: path.into(), cases })
+        Ok(Self { name: file.name.clone().unwrap_or(stem), path: path.into(), cases })
     }
 }
 
