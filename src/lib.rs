@@ -23,6 +23,7 @@ pub mod can;
 pub mod cli;
 pub mod config;
 pub mod control;
+pub mod fault;
 pub mod hil;
 pub mod input;
 pub mod league;

@@ -280,6 +280,7 @@ fn scenario(name: &str, description: &str, kph: f64, pedal: PedalProfile, pedal_
         max_time_s: max_time_s(kph, lowest * pedal_max),
         pedal,
         road,
+        faults: Vec::new(),
     })
 }
 

@@ -14,13 +14,15 @@ use crate::can::codec::{
 use crate::can::messages as m;
 use crate::can::{CanFrame, E2eCheck, E2eReceiver, E2eSender, E2eStats};
 use crate::config::Config;
+use crate::control::monitor::{CoilMonitor, Input, StuckSpeed};
 use crate::control::{Controller, ControllerInputs, ControllerOutputs};
+use crate::fault::{Detection, Detections, FaultInjector, TxFrames};
 use crate::plant::{DutyTimeoutAction, PlantSettings};
 use crate::plant::{Plant, PlantInputs, Truth};
-use crate::plausibility::{self as pl, RateGuard, Reference, Verdict};
+use crate::plausibility::{self as pl, Channels, RateGuard, Reference, Verdict};
 use crate::scenario::Scenario;
 use crate::time::Tick;
-use crate::wheel::Wheels;
+use crate::wheel::{Wheel, Wheels};
 use std::time::Duration;
 
 /// Frames a node wants sent this tick (fixed capacity, no allocation).
@@ -38,10 +40,11 @@ impl Default for Outbox {
 
 impl Outbox {
     /// Most frames one tick can produce.
-    pub const CAPACITY: usize = 8;
+    pub const CAPACITY: usize = crate::fault::TX_CAPACITY;
 
     fn push(&mut self, f: CanFrame) {
-        // Each node sends at most 5 frames per tick; CAPACITY leaves room.
+        // Each node sends at most 5 frames per tick, the fault injector's
+        // duplicates and babble included at most 16.
         if self.len < Self::CAPACITY {
             self.frames[self.len] = Some(f);
             self.len += 1;
@@ -202,7 +205,13 @@ pub struct ControllerNode {
     pub too_fast: [u64; 3],
     /// Per input: valid-CRC frames with a repeated or out-of-sequence counter.
     pub counter_anomalies: [u64; 3],
+    /// What the controller flagged and when (fault matrix, summary).
+    pub detections: Detections,
     checks: InputChecks,
+    coils: CoilMonitor,
+    stuck: StuckSpeed,
+    /// Duty sent last tick (what the plant applies this one).
+    sent_duty: Wheels<f64>,
 }
 
 /// The controller's plausibility state for its three inputs.
@@ -212,6 +221,11 @@ struct InputChecks {
     currents: Reference<4>,
     chassis: Reference<2>,
     rate: [RateGuard; 3],
+    /// Per wheel: failed speed and current channels.
+    speed_channels: Channels<4>,
+    current_channels: Channels<4>,
+    /// A channel that failed in the last verdict.
+    newly_failed: Option<(usize, Detection)>,
     /// Largest plausible coil current (the supply through the coil).
     current_max_a: f64,
     implausible_since_status: bool,
@@ -229,14 +243,24 @@ impl InputChecks {
     }
 
     /// The values of a decoded input frame against their reference.
-    fn verdict(&mut self, d: &Decoded, cycles: u8) -> Verdict {
+    fn verdict(&mut self, d: &Decoded, cycles: u8, in_sequence: bool) -> Verdict {
         match d {
             Decoded::WheelSpeeds(s) => {
-                self.speeds.check(&s.speed_radps.0, cycles, &[pl::WHEEL_STEP_RADPS; 4], &[(0.0, f64::MAX); 4])
+                let (steps, range) = (&[pl::WHEEL_STEP_RADPS; 4], &[(0.0, f64::MAX); 4]);
+                let speeds = &s.speed_radps.0;
+                let (v, newly) = self.speed_channels.check(&mut self.speeds, speeds, cycles, steps, range, in_sequence);
+                self.newly_failed = newly.then(|| (failed_index(&self.speed_channels), Detection::SpeedSensor));
+                v
             }
             Decoded::EcbCurrents(c) => {
-                let range = (0.0, self.current_max_a + pl::CURRENT_MARGIN_A);
-                self.currents.check(&c.current_a.0, cycles, &[pl::CURRENT_STEP_A; 4], &[range; 4])
+                let max = self.current_max_a + pl::CURRENT_MARGIN_A;
+                let (steps, range) = (&[pl::CURRENT_STEP_A; 4], &[(0.0, max); 4]);
+                let currents = &c.current_a.0;
+                let (v, newly) =
+                    self.current_channels.check(&mut self.currents, currents, cycles, steps, range, in_sequence);
+                // Classified by the coil monitor (node tick).
+                self.newly_failed = newly.then(|| (failed_index(&self.current_channels), Detection::CurrentSensor));
+                v
             }
             Decoded::Chassis(c) => self.chassis.check(
                 &[c.long_accel_mps2, c.pedal],
@@ -247,6 +271,12 @@ impl InputChecks {
             _ => Verdict::Plausible,
         }
     }
+}
+
+/// The newest failed channel (the last one of the mask: channels fail one
+/// per frame).
+fn failed_index(c: &Channels<4>) -> usize {
+    c.failed.iter().rposition(|f| *f).unwrap_or(0)
 }
 
 /// The controller's inputs, in the order of its per-input counters.
@@ -278,6 +308,15 @@ impl ControllerNode {
             implausible: [0; 3],
             too_fast: [0; 3],
             counter_anomalies: [0; 3],
+            detections: Detections::default(),
+            coils: CoilMonitor::new(
+                cfg.controller.actuator.supply_voltage_v / cfg.controller.actuator.coil_resistance_ohm.max(1e-6),
+                // kp = L w and ki = R w (actuator calibration): L / R = kp / ki.
+                cfg.controller.actuator.kp_v_per_a / cfg.controller.actuator.ki_v_per_as.max(1e-9),
+                1e-3,
+            ),
+            stuck: StuckSpeed::default(),
+            sent_duty: Wheels::splat(0.0),
             checks: InputChecks {
                 current_max_a: cfg.controller.actuator.supply_voltage_v
                     / cfg.controller.actuator.coil_resistance_ohm.max(1e-6),
@@ -327,6 +366,7 @@ impl ControllerNode {
         self.stats.received += 1;
         let cycle_s = cycle_of(CONTROLLER_INPUTS[input]).as_secs_f64();
         if !self.checks.rate[input].admit(now.time().as_secs_f64(), cycle_s) {
+            self.detections.note(Detection::TooFast, now.time());
             self.too_fast[input] += 1;
             self.stats.too_fast += 1;
             self.checks.too_fast_since_status = true;
@@ -336,12 +376,13 @@ impl ControllerNode {
         let e2e = self.rx.receiver_raw(id)?;
         let before = e2e.seq();
         let outcome = e2e.check(data);
-        let e2e_reject = |node: &mut Self| {
+        let e2e_reject = |node: &mut Self, d: Detection| {
+            node.detections.note(d, now.time());
             node.stats.rejected_e2e += 1;
             node.e2e_rejects_since_status += 1;
         };
         if matches!(outcome, E2eCheck::WrongCrc { .. } | E2eCheck::InvalidCounter(_)) {
-            e2e_reject(self);
+            e2e_reject(self, Detection::E2e);
             return None;
         }
         let decoded = match codec::decode(&rx.frame) {
@@ -355,8 +396,23 @@ impl ControllerNode {
             E2eCheck::OkSomeLost { lost } => lost.saturating_add(1),
             _ => 1,
         };
-        match self.checks.verdict(&decoded, cycles) {
+        let verdict = self.checks.verdict(&decoded, cycles, outcome.accepted());
+        if let Some((w, d)) = self.checks.newly_failed.take() {
+            let d = match (d, &decoded) {
+                // A current that jumps on one coil: open, shorted or a sensor.
+                (Detection::CurrentSensor, Decoded::EcbCurrents(c)) => {
+                    let w = Wheel::ALL[w];
+                    let d = self.coils.classify(w, c.current_a[w]);
+                    self.coils.fail(w, d);
+                    d
+                }
+                _ => d,
+            };
+            self.detections.note(d, now.time());
+        }
+        match verdict {
             Verdict::Implausible => {
+                self.detections.note(Detection::Implausible, now.time());
                 if let Some(e2e) = self.rx.receiver_raw(id) {
                     e2e.undo(before, outcome);
                 }
@@ -372,7 +428,7 @@ impl ControllerNode {
                 self.counter_anomalies[input] += 1;
                 self.stats.counter_anomalies += 1;
                 self.checks.anomalies_since_status += 1;
-                e2e_reject(self);
+                e2e_reject(self, Detection::CounterAnomaly);
                 return None;
             }
             Verdict::Acquiring => return None,
@@ -388,6 +444,7 @@ impl ControllerNode {
         let ok = [self.speeds.0.fresh(now, to), self.currents.0.fresh(now, to), self.chassis.0.fresh(now, to)];
         for (i, id) in CONTROLLER_INPUTS.into_iter().enumerate() {
             if self.was_fresh[i] && !ok[i] {
+                self.detections.note(Detection::Timeout, now.time());
                 self.sensor_timeouts[i] += 1;
                 if let Some(rx) = self.rx.receiver(id) {
                     rx.resync();
@@ -415,8 +472,9 @@ impl ControllerNode {
             NodeState::Running | NodeState::SafeStop => {}
         }
         let [speeds_ok, currents_ok, chassis_ok] = self.freshness(now);
+        let (speed_ok, current_ok, coil_off) = self.monitor(now);
         self.faults = Faults {
-            wheel: Wheels::splat(!(speeds_ok && currents_ok)),
+            wheel: Wheels(Wheel::ALL.map(|w| !(speed_ok[w] && current_ok[w] && speeds_ok && currents_ok))),
             pedal: !chassis_ok,
             accel: !chassis_ok,
             all_wheels: !speeds_ok,
@@ -434,14 +492,22 @@ impl ControllerNode {
             current_a: self.currents.1.current_a,
             long_accel_mps2: self.chassis.1.long_accel_mps2,
             pedal: self.chassis.1.pedal,
-            speed_ok: Wheels::splat(speeds_ok),
-            current_ok: Wheels::splat(currents_ok),
+            speed_ok: speed_ok.map(|ok| ok && speeds_ok),
+            current_ok: current_ok.map(|ok| ok && currents_ok),
             chassis_ok,
         };
         self.last = self.ctrl.step(&inputs, now.dt_s());
+        for w in Wheel::ALL.into_iter().filter(|w| coil_off[*w]) {
+            // A failed coil is switched off: a shorted one must not be
+            // driven, an open one cannot brake. The other wheels keep ABS.
+            self.last.duty[w] = 0.0;
+            self.last.abs_active[w] = false;
+        }
+        self.sent_duty = Wheels::splat(0.0);
         if self.state == NodeState::Running {
             let duty = DutyMsg { duty: self.last.duty, abs_active: self.last.abs_active };
             out.push(codec::encode_duty(&duty, &mut self.tx_duty));
+            self.sent_duty = self.last.duty;
         }
         if now.is_due(self.status_cycle) {
             out.push(codec::encode_status(&self.status()));
@@ -452,6 +518,40 @@ impl ControllerNode {
             self.checks.anomalies_since_status = 0;
         }
         self.stats.sent += out.len() as u64;
+    }
+
+    /// The per-channel monitors of this tick (docs/scenarios.md, "What the
+    /// controller detects"): frames missing, stuck speeds, coil currents against the
+    /// duty. Returns per wheel whether its speed and its current may be
+    /// used, and whether its coil has failed.
+    fn monitor(&mut self, now: Tick) -> (Wheels<bool>, Wheels<bool>, Wheels<bool>) {
+        let t = now.time();
+        let this_tick = [self.speeds.0.last, self.currents.0.last, self.chassis.0.last].map(|l| l == Some(t));
+        if self.state == NodeState::Running && this_tick.iter().any(|x| !x) {
+            self.detections.note(Detection::FrameMissing, t);
+        }
+        let r = self.ctrl.params().vehicle.wheel_radius_m;
+        if !this_tick[0] {
+            self.stuck.reset();
+        } else if self.stuck.step(&self.speeds.1.speed_radps, self.chassis.1.long_accel_mps2, r, now.dt_s()).is_some() {
+            self.detections.note(Detection::SpeedStuck, t);
+        }
+        let input = match (this_tick[1], self.currents.0.fresh(now, self.timeout)) {
+            (true, _) => Input::New,
+            (false, true) => Input::Missing,
+            (false, false) => Input::Stale,
+        };
+        if let Some((_, d)) = self.coils.step(&self.sent_duty, &self.currents.1.current_a, input) {
+            self.detections.note(d, t);
+        }
+        let mut ok = (Wheels::splat(true), Wheels::splat(true), Wheels::splat(false));
+        for (i, w) in Wheel::ALL.into_iter().enumerate() {
+            ok.0[w] = !(self.checks.speed_channels.failed[i] || self.stuck.failed[i]);
+            let coil = self.coils.failed[i];
+            ok.2[w] = matches!(coil, Some(Detection::EcbOpen | Detection::EcbShort));
+            ok.1[w] = !(self.checks.current_channels.failed[i] || coil.is_some());
+        }
+        ok
     }
 
     fn status(&self) -> StatusMsg {
@@ -542,6 +642,10 @@ pub struct PlantNode {
     elapsed_ticks: u64,
     pedal: f64,
     dyno: Option<crate::scenario::DynoSweep>,
+    /// The scenario's `[[fault]]` entries, applied on the model and on
+    /// the frames this node sends.
+    pub faults: FaultInjector,
+    tx: TxFrames,
 }
 
 impl PlantNode {
@@ -583,6 +687,13 @@ impl PlantNode {
             elapsed_ticks: 0,
             pedal: 0.0,
             dyno: crate::scenario::DynoSweep::of(scenario),
+            faults: FaultInjector::new(
+                &scenario.faults,
+                seed,
+                cfg.ecb.full_current_a(),
+                cfg.ecb.coil_inductance_h / cfg.ecb.coil_resistance_ohm.max(1e-9),
+            ),
+            tx: TxFrames::default(),
         }
     }
 
@@ -756,7 +867,10 @@ impl PlantNode {
             self.good_duty
         };
         self.telemetry.duty = duty;
-        let readings = match &self.dyno {
+        if !self.faults.is_empty() {
+            self.plant.set_coil_faults(self.faults.coils(t_s));
+        }
+        let mut readings = match &self.dyno {
             // On the dyno the plant drives the coils itself.
             Some(sweep) => {
                 let last = sweep.speeds_radps.last().copied().unwrap_or(0.0);
@@ -765,6 +879,9 @@ impl PlantNode {
             }
             None => self.plant.step(&PlantInputs { duty, pedal: self.pedal }, dt_s),
         };
+        if !self.faults.is_empty() {
+            self.faults.sensors(t_s, &duty, &self.plant.truth().omega_radps, &mut readings);
+        }
         out.push(codec::encode_wheel_speeds(
             &WheelSpeedsMsg { speed_radps: readings.wheel_speed_radps },
             &mut self.tx_speeds,
@@ -783,7 +900,19 @@ impl PlantNode {
                 time_s: t.time_s,
             }));
         }
+        if !self.faults.is_empty() {
+            self.inject(now, t_s, out);
+        }
         self.stats.sent += out.len() as u64;
+    }
+
+    /// The bus faults on this tick's frames (fixed buffers: no allocation).
+    fn inject(&mut self, now: Tick, t_s: f64, out: &mut Outbox) {
+        self.faults.transmit(now.index, t_s, out.iter().copied(), &mut self.tx);
+        out.clear();
+        for f in self.tx.iter() {
+            out.push(*f);
+        }
     }
 }
 

@@ -47,6 +47,42 @@ pub const PEDAL_STEP: f64 = 0.1;
 /// rate (arrivals bunch when a receiver wakes late).
 pub const RATE_BURST: f64 = 8.0;
 
+/// A stuck wheel-speed reading is observable once the true speed has moved
+/// this far (10 noise sigmas) from it (the fault matrix's threshold).
+pub const STUCK_SPEED_RADPS: f64 = 0.5;
+/// Below the signal's 0.025 rad/s resolution: a reading that stays within
+/// it has not changed at all (a live one, with 0.05 rad/s of noise, changes
+/// in six frames of seven, and its tone wheel gives an edge at least every
+/// 6.5 ms above [`STUCK_MIN_RADPS`]).
+pub const STUCK_BAND_RADPS: f64 = 0.01;
+/// Frames a reading must stay unchanged (within [`STUCK_BAND_RADPS`]) to
+/// be taken as frozen: a live one stays so for ten frames with a chance of
+/// about 1e-8.
+pub const STUCK_FRAMES: u32 = 10;
+/// The change the accelerometer must say a rolling wheel would have made
+/// over those frames (two steps of the signal's resolution): a coasting wheel
+/// whose noiseless reading does not move is not stuck.
+pub const STUCK_EXPECT_RADPS: f64 = 0.05;
+/// Below this a wheel may be locked or its tone wheel's edges far apart (a
+/// reading held between edges): no stuck check.
+pub const STUCK_MIN_RADPS: f64 = 20.0;
+/// A coil current this far outside what the commanded duty drives through
+/// the coil (over the last few cycles, bus delay included) is wrong.
+pub const CURRENT_RESIDUAL_A: f64 = 3.0;
+/// Frames a coil-current reading must stay exactly the same (the signal's
+/// 0.005 A resolution; a live one, with 0.05 A of noise, repeats one frame in
+/// 35) while the model of the commanded current moves, to be frozen.
+pub const CURRENT_STUCK_FRAMES: u32 = 6;
+/// How far the commanded current must move over those frames.
+pub const CURRENT_STUCK_MOVE_A: f64 = 0.5;
+/// Below this reading a coil carries no current (an open coil reads noise).
+pub const OPEN_COIL_A: f64 = 0.5;
+/// A channel whose value jumps in this many frames running, while the
+/// frames' other values agree with their reference, has failed (one bad
+/// frame is dropped; a forged frame, its counter out of sequence, neither
+/// counts nor is repeated).
+pub const CHANNEL_HITS: u32 = 2;
+
 /// The verdict on one frame's values.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Verdict {
@@ -97,6 +133,22 @@ impl<const N: usize> Reference<N> {
         Verdict::Plausible
     }
 
+    /// Per value: whether it breaks its range, or its step from the
+    /// reference (none held: range only).
+    pub fn violations(&self, values: &[f64; N], cycles: u8, step: &[f64; N], range: &[(f64, f64); N]) -> [bool; N] {
+        let n = f64::from(cycles.max(1));
+        std::array::from_fn(|i| {
+            let (v, (lo, hi)) = (values[i], range[i]);
+            let out = !(v.is_finite() && v >= lo && v <= hi);
+            out || self.accepted.is_some_and(|r| (v - r[i]).abs() > step[i] * n)
+        })
+    }
+
+    /// The accepted values, if any.
+    pub fn accepted(&self) -> Option<[f64; N]> {
+        self.accepted
+    }
+
     /// Forgets the reference (its message timed out: the next values are
     /// checked only against each other).
     pub fn reset(&mut self) {
@@ -106,6 +158,69 @@ impl<const N: usize> Reference<N> {
     /// Whether a reference is held.
     pub fn acquired(&self) -> bool {
         self.accepted.is_some()
+    }
+}
+
+/// Per channel (wheel) of a message: which values broke their limits in the
+/// last frames, and which channels have failed (latched for the run, as a
+/// production ECU latches a sensor fault until the next ignition cycle).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Channels<const N: usize> {
+    history: [u8; N],
+    /// Failed channels.
+    pub failed: [bool; N],
+}
+
+impl<const N: usize> Default for Channels<N> {
+    fn default() -> Self {
+        Self { history: [0; N], failed: [false; N] }
+    }
+}
+
+impl<const N: usize> Channels<N> {
+    /// Checks a frame channel by channel against `r`: a frame with one live
+    /// channel out of its limits is dropped, unless that channel alone has
+    /// jumped by more than one cycle's step in the last [`CHANNEL_HITS`]
+    /// frames (`in_sequence`: this one's alive counter follows the last
+    /// accepted one): then it fails, and the frame is used for the others.
+    /// Two or more live channels out: the frame is implausible (random
+    /// data). Returns the verdict and whether a channel failed just now.
+    pub fn check(
+        &mut self,
+        r: &mut Reference<N>,
+        values: &[f64; N],
+        cycles: u8,
+        step: &[f64; N],
+        range: &[(f64, f64); N],
+        in_sequence: bool,
+    ) -> (Verdict, bool) {
+        let bad = r.violations(values, cycles, step, range);
+        // A hit is a jump beyond one cycle's step whatever was lost between:
+        // a frame dropped for a jump doubles the next one's allowance, which
+        // a noisy channel would otherwise slip through.
+        let hits = r.violations(values, 1, step, range);
+        let mut live = (0..N).filter(|i| hits[*i] && !self.failed[*i]);
+        let (first, second) = (live.next(), live.next());
+        let alone = |i: usize| in_sequence && first == Some(i) && second.is_none();
+        for (i, h) in self.history.iter_mut().enumerate() {
+            *h = ((*h << 1) | u8::from(alone(i))) & ((1 << CHANNEL_HITS) - 1);
+        }
+        let mut newly = false;
+        if let (Some(i), None) = (first, second) {
+            if self.history[i].count_ones() >= CHANNEL_HITS {
+                self.failed[i] = true;
+                newly = true;
+            }
+        }
+        if (0..N).any(|i| bad[i] && !self.failed[i]) {
+            return (Verdict::Implausible, newly);
+        }
+        // Failed channels take the reference's value (or the low end of
+        // their range): they no longer say anything.
+        let reference = r.accepted();
+        let masked: [f64; N] =
+            std::array::from_fn(|i| if self.failed[i] { reference.map_or(range[i].0, |a| a[i]) } else { values[i] });
+        (r.check(&masked, cycles, step, range), newly)
     }
 }
 

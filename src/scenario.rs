@@ -1,9 +1,11 @@
 //! Scenarios: initial speed, pedal profile and road. Built-in ones by name,
 //! or TOML files (format in docs/scenarios.md).
 
+use crate::fault::{FaultKind, FaultSpec, KIND_NAMES};
 use crate::input::{self, line_of, InputError, Range, Shape};
 use crate::plant::road::{Road, Segment, Side};
 use crate::plant::tire::{self, Burckhardt};
+use crate::wheel::Wheel;
 use serde::Deserialize;
 use std::path::Path;
 use toml::Spanned;
@@ -23,6 +25,8 @@ pub struct Scenario {
     pub pedal: PedalProfile,
     /// The road.
     pub road: Road,
+    /// Faults injected during the run (`[[fault]]`), in file order.
+    pub faults: Vec<FaultSpec>,
 }
 
 /// Pedal travel over time: (time s, pedal 0..1) points, linear between
@@ -102,6 +106,21 @@ struct ScenarioFile {
     max_time_s: Option<f64>,
     pedal: Option<PedalFile>,
     road: Spanned<Vec<RoadFile>>,
+    #[serde(default)]
+    fault: Vec<Spanned<FaultFile>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FaultFile {
+    start_s: f64,
+    duration_s: f64,
+    kind: Spanned<String>,
+    wheel: Option<Spanned<String>>,
+    probability: Option<f64>,
+    delay_ms: Option<u32>,
+    frames_per_ms: Option<u32>,
+    sigma_radps: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -131,7 +150,16 @@ pub const RANGES: &[Range] = &[
     Range::above("road[].burckhardt[0]", 0.0, 3.0, ""),
     Range::above("road[].burckhardt[1]", 0.0, 1000.0, ""),
     Range::closed("road[].burckhardt[2]", 0.0, 3.0, ""),
+    Range::closed("fault[].start_s", 0.0, 3600.0, "s"),
+    Range::above("fault[].duration_s", 0.0, 3600.0, "s"),
+    Range::closed("fault[].probability", 0.0, 1.0, ""),
+    Range::closed("fault[].delay_ms", 1.0, 50.0, "ms"),
+    Range::closed("fault[].frames_per_ms", 1.0, 4.0, "frames"),
+    Range::above("fault[].sigma_radps", 0.0, 100.0, "rad/s"),
 ];
+
+/// Most `[[fault]]` entries a scenario may have.
+pub const MAX_FAULTS: usize = 32;
 
 /// The arrays of a scenario file and their lengths (a longer array is an
 /// error, not silently cut).
@@ -178,6 +206,12 @@ impl Scenario {
         }
         let segments = file.road.get_ref().iter().map(|seg| at.segment(seg)).collect::<Result<Vec<_>, _>>()?;
         let road = Road::new(segments).map_err(|e| at.invalid(file.road.span().start, e.to_string()))?;
+        if file.fault.len() > MAX_FAULTS {
+            return Err(
+                at.invalid(file.fault[MAX_FAULTS].span().start, format!("at most {MAX_FAULTS} [[fault]] entries"))
+            );
+        }
+        let faults = file.fault.iter().map(|f| at.fault(f)).collect::<Result<Vec<_>, _>>()?;
         let name = file.name.unwrap_or_else(|| {
             path.file_stem().map_or_else(|| "scenario".into(), |s| s.to_string_lossy().into_owned())
         });
@@ -188,6 +222,7 @@ impl Scenario {
             max_time_s: file.max_time_s.unwrap_or(DEFAULT_MAX_TIME_S),
             pedal,
             road,
+            faults,
         })
     }
 }
@@ -227,6 +262,40 @@ impl At<'_> {
         Ok(PedalProfile::new(pts))
     }
 
+    /// A fault entry (its numbers in range: checked by [`RANGES`]): its kind
+    /// and exactly the fields that kind takes.
+    fn fault(&self, f: &Spanned<FaultFile>) -> Result<FaultSpec, ScenarioError> {
+        let (pos, ff) = (f.span().start, f.get_ref());
+        let name = ff.kind.get_ref().as_str();
+        let wheel = match &ff.wheel {
+            None => None,
+            Some(w) => Some(wheel_named(w.get_ref()).ok_or_else(|| {
+                self.invalid(w.span().start, format!("unknown wheel '{}' (fl, fr, rl, rr)", w.get_ref()))
+            })?),
+        };
+        let given = [
+            ("wheel", ff.wheel.is_some()),
+            ("probability", ff.probability.is_some()),
+            ("delay_ms", ff.delay_ms.is_some()),
+            ("frames_per_ms", ff.frames_per_ms.is_some()),
+            ("sigma_radps", ff.sigma_radps.is_some()),
+        ];
+        let kind = fault_kind(name, wheel, ff).ok_or_else(|| {
+            self.invalid(
+                ff.kind.span().start,
+                format!("unknown fault kind '{name}' (known: {})", KIND_NAMES.join(", ")),
+            )
+        })?;
+        let takes = fault_fields(&kind);
+        for (field, present) in given {
+            if present != takes.contains(&field) {
+                let what = if present { "does not take" } else { "needs" };
+                return Err(self.invalid(pos, format!("a `{name}` fault {what} `{field}`")));
+            }
+        }
+        Ok(FaultSpec { start_s: ff.start_s, duration_s: ff.duration_s, kind })
+    }
+
     /// A segment (its numbers in range: checked by [`RANGES`]).
     fn segment(&self, seg: &RoadFile) -> Result<Segment, ScenarioError> {
         let from_m = *seg.from_m.get_ref();
@@ -261,6 +330,47 @@ impl At<'_> {
     }
 }
 
+fn wheel_named(name: &str) -> Option<Wheel> {
+    Wheel::ALL.into_iter().find(|w| w.name().eq_ignore_ascii_case(name))
+}
+
+/// The kind named `name` with the fields of `f` (missing ones as 0: the
+/// field check then names them).
+fn fault_kind(name: &str, wheel: Option<Wheel>, f: &FaultFile) -> Option<FaultKind> {
+    let w = wheel.unwrap_or(Wheel::FL);
+    Some(match name {
+        "frame-loss" => FaultKind::FrameLoss { probability: f.probability.unwrap_or(0.0) },
+        "burst-loss" => FaultKind::BurstLoss,
+        "delay" => FaultKind::Delay { delay_ms: f.delay_ms.unwrap_or(1) },
+        "duplication" => FaultKind::Duplication,
+        "reordering" => FaultKind::Reordering,
+        "corruption" => FaultKind::Corruption { probability: f.probability.unwrap_or(0.0) },
+        "stuck-counter" => FaultKind::StuckCounter,
+        "babbling" => FaultKind::Babbling { frames_per_ms: f.frames_per_ms.unwrap_or(1) },
+        "bus-off" => FaultKind::BusOff,
+        "speed-dropout" => FaultKind::SpeedDropout { wheel: w },
+        "speed-stuck" => FaultKind::SpeedStuck { wheel: w },
+        "speed-noise" => FaultKind::SpeedNoise { wheel: w, sigma_radps: f.sigma_radps.unwrap_or(0.0) },
+        "ecb-open" => FaultKind::EcbOpen { wheel: w },
+        "ecb-short" => FaultKind::EcbShort { wheel: w },
+        "current-stuck" => FaultKind::CurrentStuck { wheel: w },
+        "pedal-stuck" => FaultKind::PedalStuck,
+        _ => return None,
+    })
+}
+
+/// The fields a fault kind takes besides `start_s`, `duration_s` and `kind`.
+pub fn fault_fields(kind: &FaultKind) -> &'static [&'static str] {
+    match kind {
+        FaultKind::FrameLoss { .. } | FaultKind::Corruption { .. } => &["probability"],
+        FaultKind::Delay { .. } => &["delay_ms"],
+        FaultKind::Babbling { .. } => &["frames_per_ms"],
+        FaultKind::SpeedNoise { .. } => &["wheel", "sigma_radps"],
+        k if k.wheel().is_some() => &["wheel"],
+        _ => &[],
+    }
+}
+
 fn uniform(name: &str, surface: &str, kph: f64, max_time_s: f64, description: &str) -> Scenario {
     let s = tire::surface(surface).unwrap_or(&tire::SURFACES[0]);
     Scenario {
@@ -270,6 +380,7 @@ fn uniform(name: &str, surface: &str, kph: f64, max_time_s: f64, description: &s
         max_time_s,
         pedal: PedalProfile::full_at(0.2),
         road: Road::uniform(s.name, s.tire),
+        faults: Vec::new(),
     }
 }
 
@@ -287,6 +398,7 @@ fn mixed(name: &str, kph: f64, segments: Vec<Segment>, description: &str) -> Sce
         pedal: PedalProfile::full_at(0.2),
         // Built-in segments all start the tracks at 0 m.
         road: Road::new(segments).unwrap_or_else(|_| Road::uniform("dry-asphalt", tire::SURFACES[0].tire)),
+        faults: Vec::new(),
     }
 }
 
@@ -372,6 +484,7 @@ fn dyno(desc: &str) -> Scenario {
         max_time_s: sweep.duration_s() + 1.0,
         pedal: PedalProfile::new(vec![(0.0, 0.0)]),
         road: Road::uniform(s.name, s.tire),
+        faults: Vec::new(),
     }
 }
 

@@ -4,6 +4,7 @@
 
 use crate::bus::{CanBus, VirtualBus, VirtualPort};
 use crate::config::{Config, ControllerKind};
+use crate::fault::{Detections, Injected};
 use crate::log::LogFrame;
 use crate::node::{self, ControllerNode, Outbox, PlantNode};
 use crate::scenario::Scenario;
@@ -23,6 +24,10 @@ pub struct SimRun {
     pub trace: Trace,
     /// Frame counts.
     pub frames: FrameCounts,
+    /// What the controller flagged (from the first fault's start on).
+    pub detections: Detections,
+    /// What each `[[fault]]` of the scenario did.
+    pub injected: Vec<Injected>,
 }
 
 /// Options of [`run`].
@@ -59,6 +64,8 @@ pub fn run_logged(cfg: &Config, scenario: &Scenario, opts: SimOptions, record: b
     let mut tap = record.then(|| bus.port());
     let mut plant = PlantNode::new(cfg, scenario, opts.seed);
     let mut ctrl = ControllerNode::new(cfg);
+    let first_fault_s = scenario.faults.iter().map(|f| f.start_s).fold(f64::INFINITY, f64::min);
+    ctrl.detections.from = std::time::Duration::from_secs_f64(first_fault_s.min(3600.0));
     let ticks = Trace::ticks_for(scenario.max_time_s, PERIOD_1KHZ);
     let mut trace = Trace::with_capacity(PERIOD_1KHZ, ticks as usize + 1);
     let mut frames = Vec::new();
@@ -86,6 +93,8 @@ pub fn run_logged(cfg: &Config, scenario: &Scenario, opts: SimOptions, record: b
         config: cfg.clone(),
         trace,
         frames: FrameCounts::of(&plant.stats, &ctrl.stats),
+        detections: ctrl.detections,
+        injected: plant.faults.injected(),
     };
     (run, frames)
 }

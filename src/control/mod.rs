@@ -6,6 +6,7 @@
 pub mod actuator;
 pub mod estimator;
 pub mod laws;
+pub mod monitor;
 pub mod observer;
 pub mod supervisor;
 

@@ -65,6 +65,19 @@ pub enum DutyTimeoutAction {
     PedalBackup,
 }
 
+/// Per wheel, the state of the ECB coil the plant steps (fault injection).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum CoilFault {
+    /// Healthy.
+    #[default]
+    None,
+    /// Open: no current flows, no torque.
+    Open,
+    /// Shorted: no field current, no torque (the driver's current sensor
+    /// sees an overcurrent: the fault injector sets that reading).
+    Short,
+}
+
 /// What drives the plant during one step.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct PlantInputs {
@@ -133,6 +146,8 @@ pub struct Plant {
     accel_bias_mps2: f64,
     inertia: Wheels<f64>,
     truth: Truth,
+    /// Per wheel: 1 for a healthy coil, 0 for an open or shorted one.
+    coil_live: Wheels<f64>,
 }
 
 impl Plant {
@@ -174,12 +189,18 @@ impl Plant {
             accel_bias_mps2: sensors.accel_bias_mps2,
             inertia: vehicle.wheel_inertia_kgm2(),
             truth,
+            coil_live: Wheels::splat(1.0),
         }
     }
 
     /// The true state.
     pub fn truth(&self) -> &Truth {
         &self.truth
+    }
+
+    /// Sets the coils' faults from the next step on.
+    pub fn set_coil_faults(&mut self, faults: Wheels<CoilFault>) {
+        self.coil_live = faults.map(|f| if f == CoilFault::None { 1.0 } else { 0.0 });
     }
 
     /// The road.
@@ -216,9 +237,9 @@ impl Plant {
             let mut total_force = 0.0;
             for (i, w) in Wheel::ALL.into_iter().enumerate() {
                 // Coil: exact solution of L di/dt = V d - R i over the substep;
-                // the driver's flyback diode keeps i >= 0.
-                let target = inputs.duty[w].clamp(0.0, 1.0) * full;
-                t.current_a[w] = (target + (t.current_a[w] - target) * coil_decay).max(0.0);
+                // the driver's flyback diode keeps i >= 0. Open or shorted: none.
+                let target = inputs.duty[w].clamp(0.0, 1.0) * full * self.coil_live[w];
+                t.current_a[w] = (target + (t.current_a[w] - target) * coil_decay * self.coil_live[w]).max(0.0);
 
                 let tire = self.road.tire_at(axle_position(t, v, w), w.is_left());
                 let road =

@@ -1,0 +1,207 @@
+//! Channel monitors of the controller node: faults that pass E2E and the
+//! per-frame plausibility checks, found by comparing a signal with what the
+//! controller itself commands or measures elsewhere (docs/scenarios.md, "What the
+//! controller detects"):
+//!
+//! - [`CoilMonitor`]: each coil current against what the duty the controller
+//!   sent drives through the coil (a first-order model, `L/R` from the
+//!   actuator calibration): near zero where the duty drives current is an
+//!   open coil; far above is a short; a frozen reading off the model is a
+//!   stuck current sensor.
+//! - [`StuckSpeed`]: a wheel-speed reading that does not move while the
+//!   accelerometer says a wheel rolling with the vehicle would have.
+//!
+//! A failed channel is latched for the run.
+
+use crate::fault::Detection;
+use crate::plausibility as pl;
+use crate::wheel::{Wheel, Wheels};
+
+/// Cycles of model history a current reading is compared with (the round
+/// trip duty frame, coil, current frame; bus latency and jitter included).
+pub const WINDOW: usize = 8;
+
+/// The coil-current monitor.
+#[derive(Debug, Clone, Copy)]
+pub struct CoilMonitor {
+    model_a: [f64; 4],
+    window: [[f64; WINDOW]; 4],
+    /// Per wheel: the duty's steady current over the window.
+    targets: [[f64; WINDOW]; 4],
+    at: usize,
+    hits: [u8; 4],
+    last: [[f64; 2]; 4],
+    /// Per wheel: frames the reading has not changed, and the model's
+    /// range over them.
+    frozen: [(u32, f64, f64); 4],
+    seeded: bool,
+    full_a: f64,
+    decay: f64,
+    /// Per wheel: the latched fault.
+    pub failed: [Option<Detection>; 4],
+}
+
+impl CoilMonitor {
+    /// A monitor for coils of full current `full_a` and time constant `tau_s`
+    /// on a `dt_s` cycle.
+    pub fn new(full_a: f64, tau_s: f64, dt_s: f64) -> Self {
+        Self {
+            model_a: [0.0; 4],
+            window: [[0.0; WINDOW]; 4],
+            targets: [[0.0; WINDOW]; 4],
+            at: 0,
+            hits: [0; 4],
+            last: [[f64::NAN; 2]; 4],
+            frozen: [(0, 0.0, 0.0); 4],
+            seeded: false,
+            full_a,
+            decay: (-dt_s / tau_s.max(1e-6)).exp(),
+            failed: [None; 4],
+        }
+    }
+
+    /// One cycle: `duty_sent` is what the controller sent last cycle (what
+    /// the plant applied in this one), `current` the newest readings,
+    /// `input` whether they arrived this cycle. Returns a channel that
+    /// failed now.
+    pub fn step(&mut self, duty_sent: &Wheels<f64>, current: &Wheels<f64>, input: Input) -> Option<(Wheel, Detection)> {
+        if input == Input::Stale {
+            // Back from a gap the coils may have been in the plant's safe
+            // state: the model restarts from what is measured.
+            self.seeded = false;
+            self.hits = [0; 4];
+            return None;
+        }
+        if !self.seeded && input == Input::Missing {
+            return None;
+        }
+        self.at = (self.at + 1) % WINDOW;
+        let mut newly = None;
+        for (i, w) in Wheel::ALL.into_iter().enumerate() {
+            let target = duty_sent[w].clamp(0.0, 1.0) * self.full_a;
+            self.model_a[i] = if self.seeded { target + (self.model_a[i] - target) * self.decay } else { current[w] };
+            if !self.seeded {
+                self.window[i] = [current[w]; WINDOW];
+                self.targets[i] = [current[w]; WINDOW];
+            }
+            self.window[i][self.at] = self.model_a[i];
+            self.targets[i][self.at] = target;
+            if input == Input::Missing {
+                continue;
+            }
+            let c = current[w];
+            let (lo, hi) = self.envelope(i);
+            let off = c < lo - pl::CURRENT_RESIDUAL_A || c > hi + pl::CURRENT_RESIDUAL_A;
+            self.hits[i] = if off { self.hits[i].saturating_add(1) } else { 0 };
+            let m = self.model_a[i];
+            let z = &mut self.frozen[i];
+            *z = if c == self.last[i][0] && c >= pl::OPEN_COIL_A {
+                (z.0 + 1, z.1.min(m), z.2.max(m))
+            } else {
+                (0, m, m)
+            };
+            let frozen = z.0 + 1 >= pl::CURRENT_STUCK_FRAMES && z.2 - z.1 > pl::CURRENT_STUCK_MOVE_A;
+            if self.failed[i].is_none() && frozen {
+                self.failed[i] = Some(Detection::CurrentSensor);
+                newly = Some((w, Detection::CurrentSensor));
+            } else if self.failed[i].is_none() && self.hits[i] >= 2 {
+                let d = self.classify(w, c);
+                self.failed[i] = Some(d);
+                newly = Some((w, d));
+            }
+            self.last[i] = [c, self.last[i][0]];
+        }
+        self.seeded = true;
+        newly
+    }
+
+    /// The lowest and highest current a healthy coil can carry now: over the
+    /// window, the model's and the duty's steady currents (a coil's current
+    /// always lies between where it was and where the duty drives it, so a
+    /// node that runs late, its model behind the plant, stays inside).
+    fn envelope(&self, i: usize) -> (f64, f64) {
+        let all = self.window[i].iter().chain(&self.targets[i]).copied();
+        all.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)))
+    }
+
+    /// What a reading `c` of wheel `w` that is off the model means: near zero
+    /// where the duty drives current, an open coil; frozen (the same value
+    /// three frames running), a stuck sensor; above, a short.
+    pub fn classify(&self, w: Wheel, c: f64) -> Detection {
+        let i = w as usize;
+        let (lo, hi) = self.envelope(i);
+        let [prev, prev2] = self.last[i];
+        if c < pl::OPEN_COIL_A && lo > pl::CURRENT_RESIDUAL_A {
+            Detection::EcbOpen
+        } else if c == prev && c == prev2 {
+            Detection::CurrentSensor
+        } else if c > hi + pl::CURRENT_RESIDUAL_A {
+            Detection::EcbShort
+        } else {
+            Detection::CurrentSensor
+        }
+    }
+
+    /// Marks a channel failed by another check (a reading that broke its
+    /// plausibility limits).
+    pub fn fail(&mut self, w: Wheel, d: Detection) {
+        self.failed[w as usize].get_or_insert(d);
+    }
+}
+
+/// Whether an input's frame arrived this cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Input {
+    /// A new frame this cycle.
+    New,
+    /// None this cycle, but the input is fresh (within its timeout).
+    Missing,
+    /// Older than its timeout.
+    Stale,
+}
+
+/// The stuck wheel-speed monitor.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct StuckSpeed {
+    anchor: [Option<f64>; 4],
+    frames: [u32; 4],
+    expected_radps: [f64; 4],
+    /// Per wheel: the reading is stuck (latched).
+    pub failed: [bool; 4],
+}
+
+impl StuckSpeed {
+    /// One cycle with fresh speeds `omega`, accelerometer `accel_mps2` and
+    /// wheel radius `r_m`; returns a wheel found stuck now.
+    pub fn step(&mut self, omega: &Wheels<f64>, accel_mps2: f64, r_m: f64, dt_s: f64) -> Option<Wheel> {
+        let mut newly = None;
+        for (i, w) in Wheel::ALL.into_iter().enumerate() {
+            let v = omega[w];
+            if self.failed[i] {
+                continue;
+            }
+            match self.anchor[i] {
+                _ if v < pl::STUCK_MIN_RADPS => self.anchor[i] = None,
+                Some(a) if (v - a).abs() <= pl::STUCK_BAND_RADPS => {
+                    self.expected_radps[i] += accel_mps2 * dt_s / r_m.max(1e-3);
+                    self.frames[i] += 1;
+                    if self.frames[i] >= pl::STUCK_FRAMES && self.expected_radps[i].abs() > pl::STUCK_EXPECT_RADPS {
+                        self.failed[i] = true;
+                        newly = Some(w);
+                    }
+                }
+                _ => {
+                    self.anchor[i] = Some(v);
+                    self.expected_radps[i] = 0.0;
+                    self.frames[i] = 0;
+                }
+            }
+        }
+        newly
+    }
+
+    /// Forgets the anchors (the speeds went stale).
+    pub fn reset(&mut self) {
+        self.anchor = [None; 4];
+    }
+}
