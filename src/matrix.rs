@@ -6,15 +6,20 @@
 //! prints one. A case's name is unique across [`SetName::All`] and safe as a
 //! directory name (the overlay plots go to `DIR/<case>/`).
 //!
-//! Adding a set (the `faults` set of a later issue is the next one): a
-//! [`SetName`] variant, its arm in [`SetName::cases`] and
+//! The `faults` set is not a league: its cases each inject one fault
+//! ([`fault_specs`]) and `compare --set faults` prints the fault matrix
+//! (`league::faults`).
+//!
+//! Adding a set: a [`SetName`] variant, its arm in [`SetName::cases`] and
 //! [`SetName::description`], and, if it changes the configuration in a new
 //! way, a [`Modification`] variant with its arms.
 
 use crate::config::Config;
+use crate::fault::{FaultKind, FaultSpec};
 use crate::plant::road::{Road, Segment, Side};
 use crate::plant::tire::{self, Surface};
 use crate::scenario::{PedalProfile, Scenario};
+use crate::wheel::Wheel;
 use crate::G_MPS2;
 use serde::Serialize;
 
@@ -149,6 +154,9 @@ pub enum SetName {
     /// A 30 % pedal with three times the sensor noise: ABS must stay out.
     #[value(name = "pedal30-noise")]
     Pedal30Noise,
+    /// Every kind of injected fault on a high- and a low-friction stop (not
+    /// a league: `compare` prints the fault matrix, docs/RESULTS.md).
+    Faults,
     /// A small subset of the others, for CI.
     Reduced,
     /// Every set above except `reduced`.
@@ -157,7 +165,7 @@ pub enum SetName {
 
 impl SetName {
     /// Every set, in the order of `all`, then `reduced` and `all`.
-    pub const EVERY: [SetName; 9] = [
+    pub const EVERY: [SetName; 10] = [
         Self::Surfaces,
         Self::MuJumps,
         Self::SplitMu,
@@ -165,6 +173,7 @@ impl SetName {
         Self::Washboards,
         Self::Robustness,
         Self::Pedal30Noise,
+        Self::Faults,
         Self::Reduced,
         Self::All,
     ];
@@ -188,6 +197,7 @@ impl SetName {
                 "wet jennite, dry asphalt, snow at 50 and 100 km/h with plant mass, model errors, noise, bus delay"
             }
             Self::Pedal30Noise => "30 % pedal, 3 x sensor noise, dry asphalt at 50 and 100 km/h: must never trigger ABS",
+            Self::Faults => "every bus and model fault of docs/scenarios.md on dry asphalt, wet asphalt and snow at 100 km/h",
             Self::Reduced => "a CI subset of the sets above",
             Self::All => "the union of every set but reduced",
         }
@@ -203,6 +213,7 @@ impl SetName {
             Self::Washboards => washboards(),
             Self::Robustness => robustness(),
             Self::Pedal30Noise => pedal30_noise(),
+            Self::Faults => fault_cases(),
             Self::Reduced => {
                 let all = Self::All.cases();
                 REDUCED.iter().filter_map(|name| all.iter().find(|c| c.name == *name).cloned()).collect()
@@ -213,8 +224,64 @@ impl SetName {
 
     /// Whether `all` includes the set.
     pub fn in_all(self) -> bool {
-        !matches!(self, Self::Reduced | Self::All)
+        !matches!(self, Self::Reduced | Self::All | Self::Faults)
     }
+}
+
+/// Surfaces of the `faults` set; the first two are high-friction.
+pub const FAULT_SURFACES: [&str; 3] = ["dry-asphalt", "wet-asphalt", "snow"];
+/// When every fault of the `faults` set starts: 0.8 s after the full pedal,
+/// with ABS working on every surface.
+pub const FAULT_AT_S: f64 = 1.0;
+
+/// The faults of the `faults` set: each kind once (the per-wheel ones on the
+/// front left wheel, which carries the most braking), bus faults for a
+/// spell, model faults for the rest of the stop.
+pub fn fault_specs() -> Vec<FaultSpec> {
+    let w = Wheel::FL;
+    let spell = |duration_s, kind| FaultSpec { start_s: FAULT_AT_S, duration_s, kind };
+    let rest = |kind| FaultSpec { start_s: FAULT_AT_S, duration_s: 3600.0, kind };
+    vec![
+        spell(0.5, FaultKind::FrameLoss { probability: 0.2 }),
+        spell(0.02, FaultKind::BurstLoss),
+        spell(0.3, FaultKind::Delay { delay_ms: 5 }),
+        spell(0.3, FaultKind::Duplication),
+        spell(0.3, FaultKind::Reordering),
+        spell(0.5, FaultKind::Corruption { probability: 0.2 }),
+        spell(0.1, FaultKind::StuckCounter),
+        spell(0.3, FaultKind::Babbling { frames_per_ms: 2 }),
+        spell(0.05, FaultKind::BusOff),
+        rest(FaultKind::SpeedDropout { wheel: w }),
+        rest(FaultKind::SpeedStuck { wheel: w }),
+        spell(0.3, FaultKind::SpeedNoise { wheel: w, sigma_radps: 30.0 }),
+        rest(FaultKind::EcbOpen { wheel: w }),
+        rest(FaultKind::EcbShort { wheel: w }),
+        rest(FaultKind::CurrentStuck { wheel: w }),
+        rest(FaultKind::PedalStuck),
+    ]
+}
+
+/// The name of a fault in case names: its kind, and its wheel.
+pub fn fault_slug(f: &FaultSpec) -> String {
+    match f.kind.wheel() {
+        Some(w) => format!("{}-{}", f.kind.name(), w.name().to_lowercase()),
+        None => f.kind.name().to_string(),
+    }
+}
+
+fn fault_cases() -> Vec<Case> {
+    let mut cases = Vec::new();
+    for surface in FAULT_SURFACES {
+        for f in fault_specs() {
+            let mut case = uniform(surface, 100.0);
+            case.name = format!("fault-{}-{}", fault_slug(&f), case.name);
+            case.description = format!("{} from {FAULT_AT_S} s on {}", f.kind.name(), case.description);
+            case.scenario.name = case.name.clone();
+            case.scenario.faults = vec![f];
+            cases.push(case);
+        }
+    }
+    cases
 }
 
 /// A case of `all` by name.

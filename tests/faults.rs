@@ -1,10 +1,11 @@
 #![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
-//! The fault-injection matrix (issue 10, item 4): `[[fault]]` entries and
-//! what they do to a stop.
+//! The fault-injection matrix (issue 10, item 4): `[[fault]]` entries, what
+//! they do to a stop, and the table of docs/RESULTS.md with its goal.
 
 use abs_hil::config::Config;
 use abs_hil::fault::{Detection, FaultKind, FaultSpec};
 use abs_hil::input::InputError;
+use abs_hil::league::faults;
 use abs_hil::scenario::{Scenario, ScenarioError};
 use abs_hil::sim::{self, SimOptions, SimRun};
 use abs_hil::wheel::Wheel;
@@ -132,4 +133,22 @@ fn a_stuck_wheel_speed_is_latched_and_that_wheel_leaves_the_estimate() {
     let r = run(&s, 2);
     assert_eq!(r.detections.count[Detection::SpeedStuck as usize], 1, "{:?}", flagged(&r));
     assert!(r.trace.samples.last().unwrap().truth.stopped);
+}
+
+#[test]
+fn the_fault_matrix_meets_its_goal_and_docs_results_md_holds_it() {
+    let rows = faults::rows(&Config::default(), 1);
+    assert_eq!(rows.len(), 3 * 16);
+    let failures = faults::goal_failures(&rows);
+    assert!(failures.is_empty(), "{failures:#?}");
+    let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/RESULTS.md")).unwrap();
+    let (begin, end) = abs_hil::league::table::markers(faults::COMMAND);
+    let i = doc.find(&begin).expect("docs/RESULTS.md has no fault matrix block") + begin.len();
+    let j = doc[i..].find(&end).unwrap() + i;
+    assert_eq!(
+        &doc[i..j],
+        faults::markdown(&rows),
+        "docs/RESULTS.md's fault matrix is stale: regenerate it with \
+         `cargo run --release -- compare --set faults --update-doc docs/RESULTS.md`"
+    );
 }

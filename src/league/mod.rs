@@ -8,6 +8,7 @@
 //! the command line, the files and the progress bar.
 
 pub mod compare;
+pub mod faults;
 pub mod sweep;
 pub mod table;
 
@@ -284,6 +285,9 @@ fn compare_command(args: &CompareArgs) -> Result<(), LeagueError> {
     if args.list {
         return Ok(output::print(&table::listing(&args.cases.cases()?))?);
     }
+    if args.merge.is_empty() && args.cases.scenarios.is_empty() && args.cases.set == SetName::Faults {
+        return fault_matrix(args);
+    }
     let (result, plots) = if args.merge.is_empty() {
         let (base, cases) = (args.cases.base()?, args.cases.cases()?);
         let plan = Plan { base: &base, cases: &cases, controllers: &args.controllers.0, seed: args.cases.seed };
@@ -303,6 +307,16 @@ fn compare_command(args: &CompareArgs) -> Result<(), LeagueError> {
         table::update_doc(doc, &result.command, &table::markdown(&result))?;
     }
     Ok(output::print(if args.json { &json } else { &text })?)
+}
+
+/// `compare --set faults`: the fault matrix with the base configuration's
+/// controller (not a league: `--controllers` does not apply).
+fn fault_matrix(args: &CompareArgs) -> Result<(), LeagueError> {
+    let text = faults::table(&args.cases.base()?, args.cases.seed);
+    if let Some(doc) = &args.update_doc {
+        table::update_doc(doc, faults::COMMAND, &text)?;
+    }
+    Ok(output::print(&text)?)
 }
 
 fn sweep_command(args: &SweepArgs) -> Result<(), LeagueError> {
