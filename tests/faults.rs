@@ -11,6 +11,13 @@ use abs_hil::sim::{self, SimOptions, SimRun};
 use abs_hil::wheel::Wheel;
 use std::path::Path;
 
+#[path = "common/counting_alloc.rs"]
+#[allow(dead_code)]
+mod counting_alloc;
+
+#[global_allocator]
+static ALLOC: counting_alloc::Counting = counting_alloc::Counting;
+
 fn run(scenario: &Scenario, seed: u64) -> SimRun {
     sim::run(&Config::default(), scenario, SimOptions { seed, bus_latency_ms: 0 })
 }
@@ -133,6 +140,42 @@ fn a_stuck_wheel_speed_is_latched_and_that_wheel_leaves_the_estimate() {
     let r = run(&s, 2);
     assert_eq!(r.detections.count[Detection::SpeedStuck as usize], 1, "{:?}", flagged(&r));
     assert!(r.trace.samples.last().unwrap().truth.stopped);
+}
+
+#[test]
+fn the_tick_allocates_nothing_while_faults_are_injected() {
+    use abs_hil::bus::VirtualBus;
+    use abs_hil::node::{exchange, ControllerNode, Outbox, PlantNode};
+    use abs_hil::time::Tick;
+    let cfg = Config::default();
+    let mut s = Scenario::load("wet-jennite").unwrap();
+    let at = |start_s, kind| FaultSpec { start_s, duration_s: 0.2, kind };
+    s.faults = vec![
+        at(0.3, FaultKind::Delay { delay_ms: 50 }),
+        at(0.3, FaultKind::Babbling { frames_per_ms: 4 }),
+        at(0.3, FaultKind::Duplication),
+        at(0.6, FaultKind::Reordering),
+        at(0.6, FaultKind::Corruption { probability: 0.5 }),
+        at(0.6, FaultKind::StuckCounter),
+        at(0.9, FaultKind::SpeedNoise { wheel: Wheel::RR, sigma_radps: 30.0 }),
+        at(0.9, FaultKind::EcbShort { wheel: Wheel::RL }),
+        at(0.9, FaultKind::CurrentStuck { wheel: Wheel::FR }),
+        at(1.2, FaultKind::BusOff),
+    ];
+    let (mut plant, mut ctrl) = (PlantNode::new(&cfg, &s, 1), ControllerNode::new(&cfg));
+    let bus = VirtualBus::new(0);
+    let (mut p, mut c) = (bus.port(), bus.port());
+    let mut out = Outbox::default();
+    let mut ticks = |range: std::ops::Range<u64>| {
+        for k in range {
+            exchange(&mut plant, &mut ctrl, &mut p, &mut c, Tick::at_1khz(k), &mut out);
+            bus.advance_ms();
+        }
+    };
+    ticks(0..200);
+    let (n, ()) = counting_alloc::allocations(|| ticks(200..1600));
+    assert_eq!(n, 0, "{n} allocations in 1400 ticks with faults");
+    assert!(ctrl.detections.count.iter().filter(|c| **c > 0).count() >= 6, "{:?}", ctrl.detections.count);
 }
 
 #[test]
