@@ -43,6 +43,10 @@ pub struct Report {
     /// Real-time node statistics (SocketCAN runs only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub hil: Option<HilSummary>,
+    /// With `[[fault]]` entries: what the controller flagged from the first
+    /// fault on, each detection's name and count (docs/scenarios.md).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub detections: Vec<(&'static str, u64)>,
 }
 
 /// Statistics of the real-time nodes of a SocketCAN run.
@@ -58,7 +62,25 @@ pub struct HilSummary {
 impl Report {
     /// Scores a run and builds its report.
     pub fn from_run(run: &SimRun, seed: u64, wall_time_s: f64) -> Self {
-        Self::from_trace(&run.scenario, run.controller.name(), &run.config, &run.trace, run.frames, seed, wall_time_s)
+        let r = Self::from_trace(
+            &run.scenario,
+            run.controller.name(),
+            &run.config,
+            &run.trace,
+            run.frames,
+            seed,
+            wall_time_s,
+        );
+        r.with_detections(run)
+    }
+
+    /// The controller's detections of a run with faults (none without).
+    fn with_detections(mut self, run: &SimRun) -> Self {
+        if !run.scenario.faults.is_empty() {
+            let fired = crate::fault::Detection::ALL.iter().zip(run.detections.count).filter(|(_, n)| *n > 0);
+            self.detections = fired.map(|(d, n)| (d.name(), n)).collect();
+        }
+        self
     }
 
     /// [`Self::from_run`] with the ideal stop from `ideal` (see
@@ -66,6 +88,7 @@ impl Report {
     pub fn from_run_with(run: &SimRun, seed: u64, wall_time_s: f64, ideal: &dyn Fn(f64, f64) -> (f64, f64)) -> Self {
         let name = run.controller.name();
         Self::scored(&run.scenario, name, &run.config, &run.trace, run.frames, seed, wall_time_s, ideal)
+            .with_detections(run)
     }
 
     /// Scores a recorded trace (in-process or SocketCAN) and builds its report.
@@ -142,6 +165,7 @@ impl Report {
             real_time_factor: if wall_time_s > 0.0 { sim_time_s / wall_time_s } else { f64::INFINITY },
             duty_timeouts: 0,
             hil: None,
+            detections: Vec::new(),
         }
     }
 

@@ -129,6 +129,8 @@ fn an_open_coil_on_one_front_wheel_still_stops_the_truck_on_three() {
     // wheel is a fifth or so of the braking: the stop is longer, not lost.
     assert!(t.distance_m < 1.35 * n.distance_m, "{} m vs {} m", t.distance_m, n.distance_m);
     assert!(r.detections.count[Detection::EcbOpen as usize] == 1, "{:?}", flagged(&r));
+    let report = abs_hil::report::Report::from_run(&r, 1, 0.0);
+    assert!(report.to_json().contains("[\"ecb-open\",1]"), "the report counts it: {}", report.to_json());
 }
 
 #[test]
