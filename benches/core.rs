@@ -1,6 +1,7 @@
 //! Benchmarks of the pure core (criterion): one 4-wheel controller step,
 //! one plant millisecond with its (4) substeps, encode + decode of one cycle's
-//! frames, a whole wet-jennite stop, and the ideal stop the scoring compares
+//! frames (and through a rig profile, built-in and the example rig's), a
+//! whole wet-jennite stop, and the ideal stop the scoring compares
 //! against. Figures in docs/PERFORMANCE.md.
 
 use abs_hil::can::codec::{self, ChassisMsg, DutyMsg, EcbCurrentsMsg, WheelSpeedsMsg};
@@ -79,6 +80,38 @@ fn codec_cycle(c: &mut Criterion) {
     });
 }
 
+/// The same cycle's four frames through a rig profile's packing plan: the
+/// built-in profile and the example rig (docs/examples/rig/brake_ecu.toml:
+/// Motorola, km/h, mA, g, a 29-bit id, a CRC in the last byte).
+fn rig_cycle(c: &mut Criterion) {
+    use abs_hil::rig::{profile, Group, Rig, Sig, Values};
+    let example = match profile::load(std::path::Path::new("docs/examples/rig/brake_ecu.toml"), 0.385) {
+        Ok(r) => r,
+        Err(e) => panic!("the example profile compiles: {e}"),
+    };
+    let mut v = Values::default();
+    v.set_wheels(Sig::WheelSpeedFl, [58.0, 58.1, 57.0, 57.2]);
+    v.set_wheels(Sig::EcbCurrentFl, [20.0, 20.5, 13.0, 13.1]);
+    v.set(Sig::LongAccel, -4.9);
+    v.set(Sig::BrakePedal, 1.0);
+    v.set_wheels(Sig::DutyFl, [0.7, 0.7, 0.5, 0.5]);
+    let groups = [Group::WheelSpeeds, Group::EcbCurrents, Group::Chassis, Group::Duty];
+    for (name, rig) in [("rig_cycle_4_frames_builtin", Rig::builtin()), ("rig_cycle_4_frames_example", &example)] {
+        let mut tx = [E2eSender::default(), E2eSender::default(), E2eSender::default(), E2eSender::default()];
+        c.bench_function(name, |bch| {
+            bch.iter(|| {
+                let mut out = Values::default();
+                for (g, t) in groups.iter().zip(tx.iter_mut()) {
+                    if let Some(f) = rig.encode(*g, black_box(&v), Some(t)) {
+                        black_box(rig.decode_values(&f, &mut out).ok());
+                    }
+                }
+                black_box(out)
+            })
+        });
+    }
+}
+
 fn whole_stop(c: &mut Criterion) {
     let cfg = Config::default();
     let sc = Scenario::load("wet-jennite").expect("built-in");
@@ -101,5 +134,5 @@ fn ideal_stop(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, controller_step, plant_millisecond, codec_cycle, whole_stop, ideal_stop);
+criterion_group!(benches, controller_step, plant_millisecond, codec_cycle, rig_cycle, whole_stop, ideal_stop);
 criterion_main!(benches);
