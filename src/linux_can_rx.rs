@@ -72,7 +72,9 @@ pub fn parse_control(ctrl: &[u8]) -> ControlData {
         } else {
             ne_u32(len_bytes).unwrap_or(0) as usize
         };
-        if len < header || at + len > ctrl.len() {
+        // `len` is as the buffer says: compared with what is left, so that
+        // a length near usize::MAX cannot wrap `at + len` past the check.
+        if len < header || len > ctrl.len() - at {
             break;
         }
         let level = ne_u32(&ctrl[at + word..]).unwrap_or(0) as i32;
