@@ -378,6 +378,9 @@ fn read_block<R: Read + Seek>(r: &mut R, at: u64, max_len: u64) -> Result<Block,
     if len > max_len {
         return Err(format_error(at, format!("block of {len} bytes exceeds {max_len}")));
     }
+    if len < BLOCK_HEADER as u64 {
+        return Err(format_error(at, format!("block of {len} bytes is shorter than its {BLOCK_HEADER}-byte header")));
+    }
     let link_bytes = links.checked_mul(8).filter(|&b| b <= len.saturating_sub(BLOCK_HEADER as u64));
     let Some(link_bytes) = link_bytes else {
         return Err(format_error(at, format!("{links} links do not fit a block of {len} bytes")));
