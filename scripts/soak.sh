@@ -134,7 +134,7 @@ kinds=(none flood badcrc short flap pause)
 sensor_ids=(100 101 102)
 echo "== soak: $secs s of abs-hil bench over $iface, seed $seed"
 echo "kernel $(uname -r), $(nproc) CPUs$([ "${VCAN_RUN_IN_GUEST:-0}" = 1 ] && echo ', QEMU guest (TCG): timing figures are not valid')"
-printf 'stop\tkind\trc\tstopped\tdist_m\twall_s\tsent_p\tsent_c\ttx_drop\tinjected\tbus_delta\tlost_c\tlost_p\trejected\tdecode\timplaus\ttoo_fast\tlinkdown\thwm_kb\trss_end_kb\n' >"$out/stops.tsv"
+printf 'stop\tkind\trc\tstopped\tdist_m\twall_s\tsent_p\tsent_c\ttx_drop\tinjected\tbus_delta\tlost_c\tlost_p\trejected\tdecode\timplaus\ttoo_fast\tlinkdown\thwm_kb\trss_end_kb\tmissed_pct\tstall_ms\n' >"$out/stops.tsv"
 
 start=$SECONDS n=0
 while ((SECONDS - start < secs)); do
@@ -206,12 +206,14 @@ while ((SECONDS - start < secs)); do
     printf '%s\t%s\t%s\t-\t-\t%s\t-\t-\t-\t-\t%s\t-\t-\t-\t-\t-\t-\t-\t%s\t%s\n' "$n" "$kind" "$rc" "$wall" $((tx1 - tx0)) "$hwm" "$rss_end" >>"$out/stops.tsv"
     continue
   fi
-  read -r stopped dist cyc sp sc dp dc rp rc_ rej dec impl fast ldp ldc rop roc < <(jq -r '.hil as $h |
+  read -r stopped dist cyc sp sc dp dc rp rc_ rej dec impl fast ldp ldc rop roc miss stall < <(jq -r '.hil as $h |
     [.stopped, (.stopping_distance_m * 10 | round / 10), $h.plant.cycles, $h.plant.frames_sent, $h.controller.frames_sent,
      $h.plant.tx_dropped, $h.controller.tx_dropped, $h.plant.frames_received, $h.controller.frames_received,
      $h.controller.rejected_e2e, $h.controller.decode_errors, ($h.controller.implausible | add),
      ($h.controller.too_fast | add), $h.plant.link_down_events, $h.controller.link_down_events,
-     $h.plant.reopens, $h.controller.reopens] | @tsv' "$out/$tag.json")
+     $h.plant.reopens, $h.controller.reopens,
+     ([$h.plant, $h.controller] | map(100 * .missed_deadlines / ([.cycles + .missed_deadlines, 1] | max)) | max | round),
+     ([$h.plant.lateness.max_us, $h.controller.lateness.max_us] | max / 1000 | round)] | @tsv' "$out/$tag.json")
   sent_ok=$((sp - dp + sc - dc))
   bus=$((tx1 - tx0))
   injected=$((bus - sent_ok))
@@ -238,9 +240,9 @@ while ((SECONDS - start < secs)); do
   else
     [ "$injected" -eq "$inj_expect" ] || violate "$tag ($kind): bus tx_packets $bus != nodes' $sent_ok + injected $inj_expect"
     { [ "$lost_c" -ge 0 ] && [ "$lost_c" -le 3 ]; } ||
-      violate "$tag ($kind): the controller received $rc_ frames of $((3 * cyc + injected)) sent to it (lost $lost_c)"
+      violate "$tag ($kind): the controller received $rc_ frames of $((3 * cyc + injected)) sent to it (lost $lost_c; missed deadlines $miss %, longest stall $stall ms)"
     { [ "$lost_p" -ge 0 ] && [ "$lost_p" -le 6 ]; } ||
-      violate "$tag ($kind): the plant received $rp of the controller's $((sc - dc)) frames (lost $lost_p)"
+      violate "$tag ($kind): the plant received $rp of the controller's $((sc - dc)) frames (lost $lost_p; missed deadlines $miss %, longest stall $stall ms)"
   fi
   if [ "$injected_at" = -2 ]; then
     case $base_kind in
@@ -249,10 +251,10 @@ while ((SECONDS - start < secs)); do
       flood) [ $((rej + impl + fast)) -ge 1 ] || violate "$tag (flood): nothing rejected or flagged" ;;
     esac
   fi
-  printf '%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\n' \
+  printf '%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\n' \
     "$n" "$kind" "$rc" "$stopped" "$dist" "$wall" "$sp" "$sc" $((dp + dc)) "$injected" "$bus" "$lost_c" "$lost_p" \
-    "$rej" "$dec" "$impl" "$fast" $((ldp + ldc)) "$hwm" "$rss_end" >>"$out/stops.tsv"
-  echo "stop $n: $kind, rc $rc, $dist m, ${wall} s, bus $bus frames, injected $injected, lost $lost_c/$lost_p, peak RSS $hwm KiB" >&2
+    "$rej" "$dec" "$impl" "$fast" $((ldp + ldc)) "$hwm" "$rss_end" "$miss" "$stall" >>"$out/stops.tsv"
+  echo "stop $n: $kind, rc $rc, $dist m, ${wall} s, bus $bus frames, injected $injected, lost $lost_c/$lost_p, peak RSS $hwm KiB, missed deadlines $miss %, longest stall $stall ms" >&2
 done
 
 [ "$n" -ge 1 ] || violate "no stop ran"
@@ -276,6 +278,13 @@ awk -F'\t' 'NR > 1 { k = $2; c[k]++; if ($3 != 0 || $4 != "true") f[k]++; d[k] +
     for (k in c) printf "%-22s %5d %6d %9.1f %11d %9d %8d %8d %8d %8d %8d %8d %7d\n", k, c[k], f[k], d[k] / c[k], sent[k], inj[k], lc[k], lp[k], rej[k], dec[k], im[k], tf[k], ld[k]
     printf "%-22s %5d %6s %9s %11d %9d %8d %8d\n", "all", T["stops"], "", "", Ts, Ti, Tlc, Tlp
   }' "$out/stops.tsv"
+# How starved the loops were: a loaded host slows the TCG guest, and a stall
+# longer than a socket's receive queue (the default SO_RCVBUF of the node
+# sockets: a few hundred frames, on the order of 100 ms here) loses frames.
+awk -F'\t' 'NR > 1 && $21 != "" { m[++n] = $21; if ($22 > s) s = $22 }
+  END { if (!n) exit
+    for (i = 1; i <= n; i++) for (j = i + 1; j <= n; j++) if (m[j] < m[i]) { t = m[i]; m[i] = m[j]; m[j] = t }
+    printf "loops: missed deadlines per stop median %d %% (max %d %%), longest stall %d ms\n", m[int((n + 1) / 2)], m[n], s }' "$out/stops.tsv"
 echo "memory: peak RSS per stop, median of the first quarter of stops $q1 KiB, of the last quarter $q4 KiB (tolerance 10 % + 2 MiB)"
 if [ -n "${SOAK_OUT:-}" ]; then cp "$out/stops.tsv" "$SOAK_OUT" && echo "per-stop table: $SOAK_OUT"; fi
 if [ "${#violations[@]}" -gt 0 ]; then
