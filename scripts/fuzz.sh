@@ -96,6 +96,9 @@ results=$tmp/results
 mkdir -p "$results"
 run_one() {
   local t=$1 corpus=$corpora/$1 art=$artifacts/$1 log=$results/$1.log
+  # Findings are this run's: an earlier run's are gone (fixed, or kept in
+  # fuzz/regressions/TARGET, which is replayed below).
+  rm -rf -- "$art"
   mkdir -p "$corpus" "$art"
   local rc=0 dirs=("$corpus" "$seeds/$t")
   # Inputs that once crashed the target (tests/fuzz_logs.rs reads them too).

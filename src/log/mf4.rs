@@ -826,11 +826,12 @@ impl<R: Read + Seek> Mf4Reader<R> {
             None => 0.0,
         };
         let t_ns = (t * 1e9).round();
-        let ts = nanos(self.origin) + t_ns as i128;
-        if !t_ns.is_finite() || ts < 0 || ts > i128::from(u64::MAX) {
+        // `as` saturates a huge time to i128::MAX: the sum is checked.
+        let ts = nanos(self.origin).checked_add(t_ns as i128).filter(|_| t_ns.is_finite());
+        let Some(ts) = ts.and_then(|ts| u64::try_from(ts).ok()) else {
             return Err(format_error(at, format!("time {t} s out of range")));
-        }
-        let ts = Duration::from_nanos(ts as u64);
+        };
+        let ts = Duration::from_nanos(ts);
         let channel = get(d.bus).map_or(0, |b| u8::try_from(b.saturating_sub(1)).unwrap_or(u8::MAX));
         let raw = get(d.id).unwrap_or(0) as u32;
         let ext = get(d.ide).map_or(raw & 0x8000_0000 != 0, |v| v != 0);
