@@ -439,7 +439,8 @@ impl Field {
         let bytes = rec.get(self.byte..).unwrap_or(&[]);
         let n = bytes.len().min(8);
         v[..n].copy_from_slice(&bytes[..n]);
-        let v = u64::from_le_bytes(v) >> self.bit;
+        // The bit offset is the file's: 64 or more shifts everything out.
+        let v = u64::from_le_bytes(v).checked_shr(self.bit).unwrap_or(0);
         if self.bits >= 64 {
             v
         } else {
