@@ -378,6 +378,9 @@ fn read_block<R: Read + Seek>(r: &mut R, at: u64, max_len: u64) -> Result<Block,
     if len > max_len {
         return Err(format_error(at, format!("block of {len} bytes exceeds {max_len}")));
     }
+    if len < BLOCK_HEADER as u64 {
+        return Err(format_error(at, format!("block of {len} bytes is shorter than its {BLOCK_HEADER}-byte header")));
+    }
     let link_bytes = links.checked_mul(8).filter(|&b| b <= len.saturating_sub(BLOCK_HEADER as u64));
     let Some(link_bytes) = link_bytes else {
         return Err(format_error(at, format!("{links} links do not fit a block of {len} bytes")));
@@ -436,7 +439,8 @@ impl Field {
         let bytes = rec.get(self.byte..).unwrap_or(&[]);
         let n = bytes.len().min(8);
         v[..n].copy_from_slice(&bytes[..n]);
-        let v = u64::from_le_bytes(v) >> self.bit;
+        // The bit offset is the file's: 64 or more shifts everything out.
+        let v = u64::from_le_bytes(v).checked_shr(self.bit).unwrap_or(0);
         if self.bits >= 64 {
             v
         } else {
@@ -823,11 +827,12 @@ impl<R: Read + Seek> Mf4Reader<R> {
             None => 0.0,
         };
         let t_ns = (t * 1e9).round();
-        let ts = nanos(self.origin) + t_ns as i128;
-        if !t_ns.is_finite() || ts < 0 || ts > i128::from(u64::MAX) {
+        // `as` saturates a huge time to i128::MAX: the sum is checked.
+        let ts = nanos(self.origin).checked_add(t_ns as i128).filter(|_| t_ns.is_finite());
+        let Some(ts) = ts.and_then(|ts| u64::try_from(ts).ok()) else {
             return Err(format_error(at, format!("time {t} s out of range")));
-        }
-        let ts = Duration::from_nanos(ts as u64);
+        };
+        let ts = Duration::from_nanos(ts);
         let channel = get(d.bus).map_or(0, |b| u8::try_from(b.saturating_sub(1)).unwrap_or(u8::MAX));
         let raw = get(d.id).unwrap_or(0) as u32;
         let ext = get(d.ide).map_or(raw & 0x8000_0000 != 0, |v| v != 0);
