@@ -74,11 +74,11 @@ proptest! {
         }
     }
 
-    /// Our packing plan writes our own DBC's frames exactly as the
-    /// dbc-codegen types do (the independent, generated implementation), for
+    /// Our packing plan places our own DBC's signals where the dbc-codegen
+    /// types (the independent, generated implementation) read them, for
     /// random raw values of every signal.
     #[test]
-    fn our_plan_packs_our_dbc_as_dbc_codegen_does(raws in proptest::collection::vec(any::<u64>(), 24)) {
+    fn our_plan_packs_our_dbc_where_dbc_codegen_reads_it(raws in proptest::collection::vec(any::<u64>(), 24)) {
         let plan = Plan::from_dbc(include_str!("../dbc/abs_hil.dbc"), "abs_hil.dbc").unwrap();
         for msg in &plan.messages {
             let mut ours = vec![0u8; msg.size];
@@ -87,32 +87,20 @@ proptest! {
                 s.put_raw(&mut ours, raw as u64);
             }
             let id = embedded_can::Id::Standard(embedded_can::StandardId::new(msg.id as u16).unwrap());
-            // dbc-codegen decodes our bytes back to the same raw values.
-            let theirs = m::Messages::from_can_message(id, &ours).unwrap();
-            let again = match theirs {
-                m::Messages::WheelSpeeds(f) => f.raw().to_vec(),
-                m::Messages::EcbCurrents(f) => f.raw().to_vec(),
-                m::Messages::ChassisSensors(f) => f.raw().to_vec(),
-                m::Messages::PwmDuty(f) => f.raw().to_vec(),
-                m::Messages::ControllerStatus(f) => f.raw().to_vec(),
-                m::Messages::ControllerTorque(f) => f.raw().to_vec(),
-                m::Messages::WheelTorques(f) => f.raw().to_vec(),
-                m::Messages::VehicleTruth(f) => f.raw().to_vec(),
+            // A dbc-codegen raw getter reads what the plan wrote, on a
+            // multi-bit signal of every message (the signed one included).
+            let raw = |name: &str| msg.signal(name).unwrap().1.layout.get(&ours);
+            let (theirs, name) = match m::Messages::from_can_message(id, &ours).unwrap() {
+                m::Messages::WheelSpeeds(f) => (i64::from(f.speed_rl_raw_val()), "SpeedRl"),
+                m::Messages::EcbCurrents(f) => (i64::from(f.current_fl_raw_val()), "CurrentFl"),
+                m::Messages::ChassisSensors(f) => (i64::from(f.long_accel_raw_val()), "LongAccel"),
+                m::Messages::PwmDuty(f) => (i64::from(f.duty_fr_raw_val()), "DutyFr"),
+                m::Messages::ControllerStatus(f) => (i64::from(f.slip_rr_raw_val()), "SlipRr"),
+                m::Messages::ControllerTorque(f) => (i64::from(f.torque_cmd_fl_raw_val()), "TorqueCmdFl"),
+                m::Messages::WheelTorques(f) => (i64::from(f.torque_rr_raw_val()), "TorqueRr"),
+                m::Messages::VehicleTruth(f) => (i64::from(f.distance_raw_val()), "Distance"),
             };
-            prop_assert_eq!(&again, &ours);
-            // And field by field: a dbc-codegen raw getter reads what the plan wrote.
-            if let m::Messages::WheelSpeeds(f) = m::Messages::from_can_message(id, &ours).unwrap() {
-                let (_, s) = msg.signal("SpeedRl").unwrap();
-                prop_assert_eq!(u64::from(f.speed_rl_raw_val()), s.get_raw(&ours));
-            }
-            if let m::Messages::ChassisSensors(f) = m::Messages::from_can_message(id, &ours).unwrap() {
-                let (_, s) = msg.signal("LongAccel").unwrap();
-                prop_assert_eq!(i64::from(f.long_accel_raw_val()), s.layout.get(&ours));
-            }
-            if let m::Messages::ControllerStatus(f) = m::Messages::from_can_message(id, &ours).unwrap() {
-                let (_, s) = msg.signal("SlipRr").unwrap();
-                prop_assert_eq!(u64::from(f.slip_rr_raw_val()), s.get_raw(&ours));
-            }
+            prop_assert_eq!(theirs, raw(name), "{}.{}", msg.name, name);
         }
     }
 

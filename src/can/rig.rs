@@ -364,18 +364,16 @@ impl Rig {
             let v = vals.get(f.value).copied().unwrap_or(0.0);
             f.plan.layout.or_bits64(&mut le, &mut be, f.plan.raw_bits(v * f.from_internal));
         }
-        let mut bytes;
-        match self.e2e[mi].as_ref().zip(tx) {
-            Some((e, tx)) => {
-                m.signals[e.counter].layout.or_bits64(&mut le, &mut be, u64::from(tx.next_counter_to(e.counter_max)));
-                bytes = (le | be.swap_bytes()).to_le_bytes();
-                if e.crc.is_some() {
-                    // The CRC is one whole byte (checked by `compile`).
-                    let n = m.size.min(8);
-                    bytes[e.crc_byte.min(7)] = e2e::crc_except(e.data_id, &bytes[..n], e.crc_byte);
-                }
-            }
-            None => bytes = (le | be.swap_bytes()).to_le_bytes(),
+        // Protected when the profile says so and the caller counts.
+        let e2e = self.e2e[mi].as_ref().zip(tx).map(|(e, tx)| {
+            m.signals[e.counter].layout.or_bits64(&mut le, &mut be, u64::from(tx.next_counter_to(e.counter_max)));
+            e
+        });
+        let mut bytes = (le | be.swap_bytes()).to_le_bytes();
+        if let Some(e) = e2e.filter(|e| e.crc.is_some()) {
+            // The CRC is one whole byte (checked by `compile`).
+            let n = m.size.min(8);
+            bytes[e.crc_byte.min(7)] = e2e::crc_except(e.data_id, &bytes[..n], e.crc_byte);
         }
         CanFrame::new(id_of(m)?, &bytes[..m.size.min(8)])
     }

@@ -17,7 +17,8 @@ pub fn listing(cases: &[Case]) -> String {
     cases.iter().map(|c| format!("{:<width$}  {}\n", c.name, c.description)).collect()
 }
 
-fn f3(v: Option<f64>) -> String {
+/// A figure to three decimals, or `n/a`.
+pub fn f3(v: Option<f64>) -> String {
     v.map_or_else(|| "n/a".into(), |v| format!("{v:.3}"))
 }
 

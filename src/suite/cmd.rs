@@ -64,7 +64,7 @@ fn markdown(suite: &Suite, verdicts: &[Verdict], plots: &[(String, String)]) -> 
     o.push_str("| case | controller | verdict | ratio | ε | lock s | max slip | failed criteria |\n|---|---|---|---|---|---|---|---|\n");
     for v in verdicts {
         let r = &v.row;
-        let eps = r.adhesion_utilisation.map_or_else(|| "n/a".into(), |e| format!("{e:.3}"));
+        let eps = crate::league::table::f3(r.adhesion_utilisation);
         let why: Vec<String> = v.failures.iter().map(|f| f.to_string()).collect();
         let _ = writeln!(
             o,

@@ -64,7 +64,7 @@ pub fn document(suite: &str, verdicts: &[Verdict], wall_s: f64, timestamp: &str)
             r.ratio,
             r.lock_time_s,
             r.max_slip,
-            r.adhesion_utilisation.map_or_else(|| "n/a".to_string(), |e| format!("{e:.3}")),
+            crate::league::table::f3(r.adhesion_utilisation),
             r.stopping_distance_m
         );
         o.push_str("    </testcase>\n");

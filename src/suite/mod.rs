@@ -320,8 +320,8 @@ pub fn failures(c: &Criteria, row: &Row, seed: u64) -> Vec<Failure> {
     out
 }
 
-/// Runs one case's repetitions; with `keep_run`, also returns the worst
-/// repetition's run for plots.
+/// Runs one case's repetitions: the verdict, and the worst repetition's
+/// run (for the plots of a failed case).
 pub fn run_one(sc: &SuiteCase, base: &crate::config::Config, seed: u64) -> (Verdict, crate::sim::SimRun) {
     let started = std::time::Instant::now();
     let mut worst: Option<(Row, crate::sim::SimRun)> = None;
