@@ -339,18 +339,24 @@ fn killing_the_controller_puts_the_plant_in_its_safe_state() {
     ctrl.wait_for("ABS active", |l| l.contains("abs [true"));
     ctrl.signal("-KILL");
     let _ = ctrl.finish();
-    // Lines the plant printed before the kill (a jitter spell can log a
-    // brief duty timeout too) are set aside: the next status line ("plant t
-    // 3.21 s ...", once a second) is later than the kill in plant time.
-    while let Ok(l) = plant.lines.try_recv() {
-        plant.seen.push(l);
-    }
-    let line = plant.wait_for("plant status", |l| l.contains("plant t "));
-    let after_kill_s: f64 = line.split("plant t ").nth(1).unwrap().split(' ').next().unwrap().parse().unwrap();
     let (out, err) = plant.finish();
     assert!(out.status.success() && !err.contains("panicked"), "{err}");
     let r = json(&out);
-    assert!(r["duty_timeouts"].as_u64().unwrap() >= 1, "{r}");
+    let timeouts = r["duty_timeouts"].as_u64().unwrap();
+    assert!(timeouts >= 1, "{r}");
+    // A plant time later than the kill: the first status line ("plant t
+    // 3.21 s ... duty timeouts N", once a second) that shows the final count
+    // of duty timeouts. The last timeout is the kill's (no duty frame came
+    // back after it; a jitter spell before the kill may have counted one
+    // too), so that line was printed after the kill. Reading the first
+    // status line after the kill instead races with the pipe: a line
+    // printed just before it may still be on its way.
+    let after_kill_s: f64 = err
+        .lines()
+        .filter_map(|l| l.split("plant t ").nth(1))
+        .find(|l| l.contains(&format!("duty timeouts {timeouts} ")))
+        .and_then(|l| l.split(' ').next()?.parse().ok())
+        .unwrap_or_else(|| panic!("no status line with {timeouts} duty timeouts: {err}"));
     // The pedal-backup safe state still brings the vehicle to rest.
     assert_eq!(r["stopped"], true, "{r}");
     // ABS time is what the controller did before it died, not the dead
