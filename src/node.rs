@@ -212,6 +212,8 @@ pub struct ControllerNode {
     stuck: StuckSpeed,
     /// Duty sent last tick (what the plant applies this one).
     sent_duty: Wheels<f64>,
+    /// More than one `EcbCurrents` frame was accepted this tick.
+    currents_burst: bool,
 }
 
 /// The controller's plausibility state for its three inputs.
@@ -317,6 +319,7 @@ impl ControllerNode {
             ),
             stuck: StuckSpeed::default(),
             sent_duty: Wheels::splat(0.0),
+            currents_burst: false,
             checks: InputChecks {
                 current_max_a: cfg.controller.actuator.supply_voltage_v
                     / cfg.controller.actuator.coil_resistance_ohm.max(1e-6),
@@ -328,6 +331,19 @@ impl ControllerNode {
     /// The node state.
     pub fn state(&self) -> NodeState {
         self.state
+    }
+
+    /// Per wheel, the channel fault latched for the run, if any: a coil
+    /// switched off (`EcbOpen`, `EcbShort`), a current sensor taken as
+    /// invalid (`CurrentSensor`), a speed sensor failed (`SpeedSensor`,
+    /// `SpeedStuck`). The coil comes first: it is what stops the braking.
+    pub fn latched(&self) -> Wheels<Option<Detection>> {
+        Wheels(std::array::from_fn(|i| {
+            self.coils.failed[i]
+                .or((self.checks.current_channels.failed[i]).then_some(Detection::CurrentSensor))
+                .or((self.checks.speed_channels.failed[i]).then_some(Detection::SpeedSensor))
+                .or(self.stuck.failed[i].then_some(Detection::SpeedStuck))
+        }))
     }
 
     /// E2E counts per protected input: wheel speeds, currents, chassis.
@@ -353,7 +369,10 @@ impl ControllerNode {
         let fresh = Freshness { last: Some(now.time()) };
         match decoded {
             Some(Decoded::WheelSpeeds(s)) => self.speeds = (fresh, s),
-            Some(Decoded::EcbCurrents(c)) => self.currents = (fresh, c),
+            Some(Decoded::EcbCurrents(c)) => {
+                self.currents_burst |= self.currents.0 == fresh;
+                self.currents = (fresh, c);
+            }
             Some(Decoded::Chassis(c)) => self.chassis = (fresh, c),
             _ => return,
         }
@@ -536,7 +555,9 @@ impl ControllerNode {
         } else if self.stuck.step(&self.speeds.1.speed_radps, self.chassis.1.long_accel_mps2, r, now.dt_s()).is_some() {
             self.detections.note(Detection::SpeedStuck, t);
         }
+        let burst = std::mem::take(&mut self.currents_burst);
         let input = match (this_tick[1], self.currents.0.fresh(now, self.timeout)) {
+            (true, _) if burst => Input::Burst,
             (true, _) => Input::New,
             (false, true) => Input::Missing,
             (false, false) => Input::Stale,

@@ -65,12 +65,15 @@ impl CoilMonitor {
     /// `input` whether they arrived this cycle. Returns a channel that
     /// failed now.
     pub fn step(&mut self, duty_sent: &Wheels<f64>, current: &Wheels<f64>, input: Input) -> Option<(Wheel, Detection)> {
-        if input == Input::Stale {
+        if matches!(input, Input::Stale | Input::Burst) {
             // Back from a gap the coils may have been in the plant's safe
-            // state: the model restarts from what is measured.
+            // state: the model restarts from what is measured (a burst
+            // carries a reading to restart from at once).
             self.seeded = false;
             self.hits = [0; 4];
-            return None;
+            if input == Input::Stale {
+                return None;
+            }
         }
         if !self.seeded && input == Input::Missing {
             return None;
@@ -158,6 +161,12 @@ pub enum Input {
     Missing,
     /// Older than its timeout.
     Stale,
+    /// More than one new frame this cycle: this node ran late (a stall,
+    /// a descheduled thread) and read the frames that waited in the
+    /// socket. The plant may have run its duty timeout's safe state in
+    /// the gap, which this node cannot see: the coils carry currents its
+    /// own duty did not drive, so the model restarts from the newest.
+    Burst,
 }
 
 /// The stuck wheel-speed monitor.

@@ -5,12 +5,13 @@
 use super::runner::{RtNode, Snapshot};
 use crate::bus::Received;
 use crate::can::codec::{Faults, NodeState};
+use crate::fault::Detection;
 use crate::node::{ControllerNode, Outbox, PlantNode};
 use crate::rt::Flow;
 use crate::stats::{NsHistogram, SocketStats};
 use crate::time::Tick;
 use crate::trace::Trace;
-use crate::wheel::Wheels;
+use crate::wheel::{Wheel, Wheels};
 use std::time::Duration;
 
 /// How long after the median arrival of the plant's sensor frames the
@@ -56,6 +57,8 @@ pub struct ControllerSnapshot {
     pub est_speed_mps: f64,
     /// ABS mode flags.
     pub abs_active: Wheels<bool>,
+    /// Per wheel: the channel fault latched for the run.
+    pub latched: Wheels<Option<Detection>>,
     /// Frames rejected so far.
     pub rejected: u64,
     /// Sensor timeouts so far (speeds, currents, chassis).
@@ -111,6 +114,7 @@ impl RtNode for ControllerRt {
             faults: n.faults,
             est_speed_mps: n.last.est_speed_mps,
             abs_active: n.last.abs_active,
+            latched: n.latched(),
             rejected: n.stats.rejected(),
             sensor_timeouts: n.sensor_timeouts,
             socket,
@@ -139,6 +143,16 @@ impl Snapshot for ControllerSnapshot {
         for (i, what) in ["wheel speeds", "ECB currents", "pedal/accelerometer"].iter().enumerate() {
             if self.sensor_timeouts[i] > prev.sensor_timeouts[i] {
                 tracing::warn!("sensor timeout: no valid {what} frames; degraded mode (docs/hil.md)");
+            }
+        }
+        for w in Wheel::ALL {
+            if let (Some(d), None) = (self.latched[w], prev.latched[w]) {
+                let reaction = match d {
+                    Detection::EcbOpen | Detection::EcbShort => "coil switched off, ABS on the other wheels",
+                    Detection::CurrentSensor => "current loop open (feed-forward)",
+                    _ => "no ABS on this wheel, backup duty",
+                };
+                tracing::warn!("wheel {}: {} latched for the run: {reaction} (docs/scenarios.md)", w.name(), d.name());
             }
         }
         if prev.faults.any() && !self.faults.any() {
