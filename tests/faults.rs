@@ -134,6 +134,38 @@ fn an_open_coil_on_one_front_wheel_still_stops_the_truck_on_three() {
 }
 
 #[test]
+fn stuck_current_sensors_cost_no_stopping_distance_and_lock_no_wheel() {
+    // A current sensor says nothing of the braking itself: with its reading
+    // latched invalid the current loop runs open and the friction observer
+    // runs on the open loop's reference. Before, the observer was switched
+    // off with it and the fixed-slope fallback let the slip collapse at low
+    // speed: +19 % on wet asphalt, an 11.6 s lock on snow, and with all four
+    // stuck, 108 m instead of 77 m on wet Jennite.
+    for surface in ["dry-asphalt", "wet-jennite", "snow"] {
+        let nominal = run(&Scenario::load(surface).unwrap(), 3);
+        for wheels in [&[Wheel::FL][..], &Wheel::ALL[..]] {
+            let mut s = Scenario::load(surface).unwrap();
+            s.faults = wheels
+                .iter()
+                .map(|w| FaultSpec { start_s: 0.5, duration_s: 60.0, kind: FaultKind::CurrentStuck { wheel: *w } })
+                .collect();
+            let r = run(&s, 3);
+            let (t, n) = (r.trace.samples.last().unwrap().truth, nominal.trace.samples.last().unwrap().truth);
+            assert!(t.stopped, "{surface}, {wheels:?} stuck: not stopped");
+            assert!(
+                t.distance_m < 1.05 * n.distance_m,
+                "{surface}, {wheels:?}: {} m vs {} m",
+                t.distance_m,
+                n.distance_m
+            );
+            let score = abs_hil::report::Report::from_run(&r, 3, 0.0).score;
+            let lock = score.lock_time_s.0.iter().copied().fold(0.0, f64::max);
+            assert!(lock <= 0.1, "{surface}, {wheels:?}: a wheel locked {lock} s");
+        }
+    }
+}
+
+#[test]
 fn a_stuck_wheel_speed_is_latched_and_that_wheel_leaves_the_estimate() {
     let s = with_fault(
         "wet-asphalt",

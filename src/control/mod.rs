@@ -290,7 +290,10 @@ impl Controller {
         let inertia = self.vehicle.wheel_inertia_kgm2();
         let mut mu = Wheels::splat(0.0);
         for (i, w) in Wheel::ALL.into_iter().enumerate() {
-            let tb = p.actuator.torque_map.torque_nm(inp.wheel_speed_radps[w], inp.current_a[w]);
+            // An invalid current (a stuck or failed sensor) says nothing
+            // of the brake torque: the open loop's own reference stands in.
+            let current_a = if inp.current_ok[w] { inp.current_a[w] } else { self.drives[i].current_ref_a };
+            let tb = p.actuator.torque_map.torque_nm(inp.wheel_speed_radps[w], current_a);
             let track = if out.probe == Some(w) {
                 Track::Hold
             } else if !self.laws[i].active() || out.slip[w] < FAST_TRACK_BELOW * p.abs.target_slip {
@@ -306,7 +309,7 @@ impl Controller {
             } else {
                 self.slopes[i].reset();
             }
-            mu[w] = if p.abs.estimate_alpha && inp.speed_ok[w] && inp.current_ok[w] {
+            mu[w] = if p.abs.estimate_alpha && inp.speed_ok[w] {
                 observed
             } else {
                 observer::piecewise_mu(p.abs.alpha, out.slip[w], p.abs.target_slip)

@@ -77,7 +77,7 @@ pub fn reaction(kind: &FaultKind) -> &'static str {
             "coil latched off, ABS on the other three; FaultWheel (yaw moment from the axle's imbalance)"
         }
         FaultKind::CurrentStuck { .. } => {
-            "wheel's current latched invalid: open-loop current (feed-forward); FaultWheel"
+            "wheel's current latched invalid: open-loop current (feed-forward), observer on i_ref; FaultWheel"
         }
         FaultKind::PedalStuck => "none: a single pedal sensor stuck is not observable",
     }
