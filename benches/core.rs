@@ -1,7 +1,7 @@
 //! Benchmarks of the pure core (criterion): one 4-wheel controller step,
 //! one plant millisecond with its (4) substeps, encode + decode of one cycle's
-//! frames (and through a rig profile, built-in and the example rig's), a
-//! whole wet-jennite stop, and the ideal stop the scoring compares
+//! frames (and through a rig profile, built-in and the example rig's), one
+//! 1 kHz tick of both nodes on each profile, a whole wet-jennite stop, and the ideal stop the scoring compares
 //! against. Figures in docs/PERFORMANCE.md.
 
 use abs_hil::can::codec::{self, ChassisMsg, DutyMsg, EcbCurrentsMsg, WheelSpeedsMsg};
@@ -112,6 +112,51 @@ fn rig_cycle(c: &mut Criterion) {
     }
 }
 
+/// One 1 kHz tick of both nodes, frames through the in-process bus, mid-stop
+/// on wet jennite (ABS working): with our frames and with the example rig's
+/// profile (10 ms wheel speeds, 5 ms currents, 20 ms pedal; Motorola, km/h,
+/// mA, g, a 29-bit duty identifier).
+fn node_tick(c: &mut Criterion) {
+    use abs_hil::bus::VirtualBus;
+    use abs_hil::config::RigRef;
+    use abs_hil::node::{self, ControllerNode, Outbox, PlantNode};
+    use abs_hil::time::{Tick, PERIOD_1KHZ};
+    let sc = Scenario::load("wet-jennite").expect("built-in");
+    let mut example = Config::default();
+    let path = std::path::Path::new("docs/examples/rig/brake_ecu.toml");
+    example.rig = match abs_hil::rig::profile::load(path, example.vehicle.wheel_radius_m) {
+        Ok(r) => RigRef::leak(r),
+        Err(e) => panic!("the example profile compiles: {e}"),
+    };
+    for (name, cfg) in [("node_tick_both_nodes_builtin", Config::default()), ("node_tick_both_nodes_example", example)]
+    {
+        let bus = VirtualBus::seeded(1);
+        let (mut pp, mut cp) = (bus.port(), bus.port());
+        let fresh = || (PlantNode::new(&cfg, &sc, 1), ControllerNode::new(&cfg));
+        let (mut plant, mut ctrl) = fresh();
+        let mut out = Outbox::default();
+        let mut index = 0u64;
+        let mut tick = |plant: &mut PlantNode, ctrl: &mut ControllerNode| {
+            node::exchange(plant, ctrl, &mut pp, &mut cp, Tick::at_1khz(index), &mut out);
+            bus.advance(PERIOD_1KHZ);
+            index += 1;
+        };
+        // Into the stop, ABS working.
+        for _ in 0..1000 {
+            tick(&mut plant, &mut ctrl);
+        }
+        c.bench_function(name, |b| {
+            b.iter(|| {
+                if plant.truth().stopped {
+                    (plant, ctrl) = fresh();
+                }
+                tick(&mut plant, &mut ctrl);
+                black_box(ctrl.last.duty)
+            })
+        });
+    }
+}
+
 fn whole_stop(c: &mut Criterion) {
     let cfg = Config::default();
     let sc = Scenario::load("wet-jennite").expect("built-in");
@@ -134,5 +179,14 @@ fn ideal_stop(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, controller_step, plant_millisecond, codec_cycle, rig_cycle, whole_stop, ideal_stop);
+criterion_group!(
+    benches,
+    controller_step,
+    plant_millisecond,
+    codec_cycle,
+    rig_cycle,
+    node_tick,
+    whole_stop,
+    ideal_stop
+);
 criterion_main!(benches);

@@ -77,14 +77,26 @@ pub struct ConfigArgs {
     /// fragment.
     #[arg(long, value_name = "FILE")]
     pub config: Vec<PathBuf>,
+    /// A rig profile (TOML naming the rig's DBC and mapping its signals;
+    /// docs/can.md, "Rig profiles"): both nodes speak the rig's message set
+    /// instead of ours.
+    #[arg(long, value_name = "FILE")]
+    pub rig: Option<PathBuf>,
 }
 
 impl ConfigArgs {
-    /// The files' configuration, or the defaults. Each file is checked on
-    /// its own first (so an error names its file and line), then their
-    /// tables are merged in order and parsed once.
-    pub fn load(&self) -> Result<Config, ConfigError> {
-        crate::calib::load_merged(&self.config)
+    /// The files' configuration, or the defaults, with the rig profile.
+    /// Each file is checked on its own first (so an error names its file
+    /// and line), then their tables are merged in order and parsed once.
+    /// The profile is compiled with the configured wheel radius (km/h and
+    /// m/s wheel speeds convert through it).
+    pub fn load(&self) -> Result<Config, Error> {
+        let mut cfg = crate::calib::load_merged(&self.config)?;
+        if let Some(path) = &self.rig {
+            let rig = crate::rig::profile::load(path, cfg.vehicle.wheel_radius_m).map_err(Error::RigProfile)?;
+            cfg.rig = crate::config::RigRef::leak(rig);
+        }
+        Ok(cfg)
     }
 }
 
@@ -233,6 +245,11 @@ pub struct RtArgs {
 }
 
 impl RtArgs {
+    /// How a node runs on `iface` with these loop options.
+    pub fn node(&self, iface: &str) -> crate::hil::NodeOptions {
+        crate::hil::NodeOptions { iface: iface.into(), rt: self.options() }
+    }
+
     /// The loop options.
     pub fn options(&self) -> RtOptions {
         RtOptions {
@@ -292,6 +309,9 @@ pub enum Error {
     /// A rig-profile command.
     #[error(transparent)]
     Rig(#[from] crate::rig::cmd::RigCmdError),
+    /// A rig profile given with `--rig`.
+    #[error(transparent)]
+    RigProfile(crate::can::rig::RigError),
     /// A scenario suite: a bad suite, or failed cases.
     #[error(transparent)]
     Suite(#[from] crate::suite::SuiteError),
@@ -313,6 +333,7 @@ impl Error {
             Self::Log(e) => e.exit_code(),
             Self::Calib(e) => e.exit_code(),
             Self::Rig(e) => e.exit_code(),
+            Self::RigProfile(e) => e.exit_code(),
             Self::Suite(e) => e.exit_code(),
             Self::Runtime(_) => 1,
         }

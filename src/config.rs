@@ -38,6 +38,47 @@ pub struct Config {
     pub bus: BusParams,
     /// Brake controller.
     pub controller: ControllerParams,
+    /// The message set both nodes speak: the built-in profile, or a rig's
+    /// (`--rig FILE`; docs/can.md, "Rig profiles"). Not a TOML key.
+    #[serde(skip)]
+    pub rig: RigRef,
+}
+
+/// A compiled rig profile for the whole run. A profile is compiled once at
+/// start and lives until the process exits (the command line leaks its one
+/// allocation), so that the nodes hold a plain reference and their tick
+/// never touches a reference count.
+#[derive(Clone, Copy)]
+pub struct RigRef(pub &'static crate::can::rig::Rig);
+
+impl RigRef {
+    /// Keeps a compiled profile for the rest of the process.
+    pub fn leak(rig: crate::can::rig::Rig) -> Self {
+        Self(Box::leak(Box::new(rig)))
+    }
+
+    /// Whether this is the built-in profile.
+    pub fn is_builtin(&self) -> bool {
+        std::ptr::eq(self.0, crate::can::rig::Rig::builtin())
+    }
+}
+
+impl Default for RigRef {
+    fn default() -> Self {
+        Self(crate::can::rig::Rig::builtin())
+    }
+}
+
+impl std::fmt::Debug for RigRef {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "RigRef({})", self.0.name)
+    }
+}
+
+impl PartialEq for RigRef {
+    fn eq(&self, other: &Self) -> bool {
+        std::ptr::eq(self.0, other.0) || self.0 == other.0
+    }
 }
 
 impl Default for Config {
@@ -50,6 +91,7 @@ impl Default for Config {
             sensors: SensorParams::default(),
             plant: PlantSettings::default(),
             bus: BusParams::default(),
+            rig: RigRef::default(),
         }
     }
 }

@@ -12,6 +12,7 @@
 //! when it first flagged something ([`Detections`]); the matrix
 //! (`compare --set faults`) reports the difference in cycles.
 
+use crate::can::rig::{Group, Rig};
 use crate::can::{self, CanFrame};
 pub use crate::plant::CoilFault;
 use crate::plausibility as pl;
@@ -253,16 +254,13 @@ pub struct Injected {
 }
 
 /// The three sensor messages the bus faults act on.
-const SENSOR_IDS: [u32; 3] = [0x100, 0x101, 0x102];
-
-fn sensor_index(f: &CanFrame) -> Option<usize> {
-    let id = can::frame::raw_id(embedded_can::Frame::id(f));
-    SENSOR_IDS.iter().position(|s| *s == id)
-}
+const SENSOR_GROUPS: [Group; 3] = [Group::WheelSpeeds, Group::EcbCurrents, Group::Chassis];
 
 /// The plant node's fault injector.
 #[derive(Debug, Clone)]
 pub struct FaultInjector {
+    rig: &'static Rig,
+    sensor_ids: [Option<embedded_can::Id>; 3],
     faults: Vec<FaultSpec>,
     state: Vec<State>,
     rng: ChaCha8Rng,
@@ -282,7 +280,15 @@ impl FaultInjector {
     /// the coil's full current and `tau_s` its time constant (for the
     /// healthy-current reference of the ECB faults).
     pub fn new(faults: &[FaultSpec], seed: u64, full_a: f64, tau_s: f64) -> Self {
+        Self::on(Rig::builtin(), faults, seed, full_a, tau_s)
+    }
+
+    /// [`FaultInjector::new`] for the frames of profile `rig`: its sensor
+    /// identifiers, its counter and CRC layout.
+    pub fn on(rig: &'static Rig, faults: &[FaultSpec], seed: u64, full_a: f64, tau_s: f64) -> Self {
         Self {
+            rig,
+            sensor_ids: SENSOR_GROUPS.map(|g| rig.id_of(g)),
             faults: faults.to_vec(),
             state: vec![State::default(); faults.len()],
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0x3c6e_f372_fe94_f82b),
@@ -409,7 +415,9 @@ impl FaultInjector {
                 if self.faults[i].active(t_s) {
                     for _ in 0..frames_per_ms.min(4) {
                         let data: [u8; 8] = self.rng.gen();
-                        if let Some(f) = CanFrame::from_parts(can::messages::WheelSpeeds::MESSAGE_ID, &data) {
+                        let id = self.sensor_ids[0].unwrap_or(can::messages::WheelSpeeds::MESSAGE_ID);
+                        let n = self.rig.message_of(Group::WheelSpeeds).map_or(8, |m| m.size.min(8));
+                        if let Some(f) = CanFrame::from_parts(id, &data[..n]) {
                             out.push(f);
                         }
                     }
@@ -427,7 +435,8 @@ impl FaultInjector {
 
     /// One frame through every active bus fault.
     fn one_frame(&mut self, index: u64, t_s: f64, mut f: CanFrame, out: &mut TxFrames) {
-        let sensor = sensor_index(&f);
+        let id = Some(embedded_can::Frame::id(&f));
+        let sensor = self.sensor_ids.iter().position(|s| *s == id);
         let mut copies = 1;
         let mut due = index;
         for i in 0..self.faults.len() {
@@ -459,8 +468,10 @@ impl FaultInjector {
                     f = flip(&f, bit);
                 }
                 FaultKind::StuckCounter => {
-                    let c = *self.state[i].counters[k].get_or_insert(counter(&f).wrapping_sub(1) & 0x0f);
-                    f = with_counter(&f, c.min(can::e2e::COUNTER_MAX));
+                    if let Some(now) = self.rig.counter_of(&f) {
+                        let c = *self.state[i].counters[k].get_or_insert(now.wrapping_sub(1));
+                        f = self.rig.with_counter(&f, c).unwrap_or(f);
+                    }
                 }
                 FaultKind::Reordering => match self.state[i].held[k].take() {
                     None => {
@@ -490,26 +501,6 @@ impl FaultInjector {
             out.push(f);
         }
     }
-}
-
-/// The alive counter of a protected frame.
-fn counter(f: &CanFrame) -> u8 {
-    embedded_can::Frame::data(f).get(1).map_or(0, |b| b & 0x0f)
-}
-
-/// `f` with its alive counter set to `c` and its CRC recomputed.
-fn with_counter(f: &CanFrame, c: u8) -> CanFrame {
-    let id = embedded_can::Frame::id(f);
-    let mut data = [0u8; 8];
-    let d = embedded_can::Frame::data(f);
-    data[..d.len()].copy_from_slice(d);
-    if d.len() > 1 {
-        data[1] = (data[1] & 0xf0) | (c & 0x0f);
-        if let Some(data_id) = can::spec_of(id).e2e_data_id {
-            data[0] = can::e2e::crc(data_id, &data[..d.len()]);
-        }
-    }
-    CanFrame::from_parts(id, &data[..d.len()]).unwrap_or(*f)
 }
 
 /// `f` with bit `bit` of its payload flipped.

@@ -103,8 +103,11 @@ pub fn open_error(iface: &str, source: io::Error) -> SocketCanError {
 /// `set_filters` collects a `Vec` on every call). No identifiers: one filter
 /// that accepts every frame.
 fn filter_bytes(ids: &[u32]) -> Vec<u8> {
+    // A 29-bit identifier carries CAN_EFF_FLAG (`node::EXTENDED_FLAG`) and
+    // is matched in full, flag included.
+    let mask = |id: u32| if id & libc::CAN_EFF_FLAG != 0 { libc::CAN_EFF_FLAG | libc::CAN_EFF_MASK } else { 0x7FF };
     let pairs: Vec<(u32, u32)> =
-        if ids.is_empty() { vec![(0, 0)] } else { ids.iter().map(|id| (*id, 0x7FF)).collect() };
+        if ids.is_empty() { vec![(0, 0)] } else { ids.iter().map(|id| (*id, mask(*id))).collect() };
     pairs.iter().flat_map(|(id, mask)| id.to_ne_bytes().into_iter().chain(mask.to_ne_bytes())).collect()
 }
 

@@ -3,7 +3,7 @@
 
 use abs_hil::cli::{self, ConfigArgs, ControllerArgs, Error, LogArgs, OutputArgs, RtArgs, ScenarioArgs};
 use abs_hil::config::Config;
-use abs_hil::hil::{self, HilRun, NodeOptions, PlantStart, RunError};
+use abs_hil::hil::{self, HilRun, PlantStart, RunError};
 use abs_hil::output::{self, Format};
 use abs_hil::{can, plot, report::Report, results, scenario, sim};
 use clap::{Parser, Subcommand};
@@ -165,18 +165,13 @@ fn plot_run(dir: &Path, title: &str, cfg: &Config, trace: &abs_hil::trace::Trace
     Ok(plot::write_figures(dir, title, &trace.samples, slip, radius)?.len())
 }
 
-fn node(iface: &str, rt: &RtArgs) -> NodeOptions {
-    NodeOptions { iface: iface.into(), rt: rt.options() }
-}
-
 fn run(command: Command) -> Result<(), Error> {
     match command {
         Command::Controller { iface, config, controller, output, rt, phase, log } => {
             let cfg = controller.apply(config.load()?);
-            let (bus, tap) = (hil::open_for(&iface, can::CONTROLLER)?, log.tap(&iface)?);
+            let (bus, tap) = (hil::open_for(&iface, cfg.rig.0, can::CONTROLLER)?, log.tap(&iface)?);
             let summary = on_runtime(async {
-                Ok(hil::run_controller_with(&cfg, bus, &node(&iface, &rt), phase.phase(), hil::stop_on_signals())
-                    .await?)
+                Ok(hil::run_controller_with(&cfg, bus, &rt.node(&iface), phase.phase(), hil::stop_on_signals()).await?)
             })?;
             log.finish(tap)?;
             Ok(output::print(&output.format().render(&summary))?)
@@ -185,8 +180,8 @@ fn run(command: Command) -> Result<(), Error> {
             let (cfg, sc) = (config.load()?, scenario.load()?);
             let wait = (!wait_s.is_zero()).then_some(wait_s);
             let start = PlantStart { wait_for_controller: wait, seed: scenario.seed };
-            let (bus, tap) = (hil::open_for(&iface, can::PLANT)?, log.tap(&iface)?);
-            let o = node(&iface, &rt);
+            let (bus, tap) = (hil::open_for(&iface, cfg.rig.0, can::PLANT)?, log.tap(&iface)?);
+            let o = rt.node(&iface);
             let run: HilRun = on_runtime(async {
                 Ok(hil::run_plant(&cfg, &sc, bus, &o, start, &controller_label, hil::stop_on_signals()).await?)
             })?;
@@ -195,8 +190,9 @@ fn run(command: Command) -> Result<(), Error> {
         }
         Command::Bench { iface, scenario, controller, config, output, plot, rt, log } => {
             let (cfg, sc) = (controller.apply(config.load()?), scenario.load()?);
-            let (cbus, pbus) = (hil::open_for(&iface, can::CONTROLLER)?, hil::open_for(&iface, can::PLANT)?);
-            let (o, tap) = (node(&iface, &rt), log.tap(&iface)?);
+            let (cbus, pbus) =
+                (hil::open_for(&iface, cfg.rig.0, can::CONTROLLER)?, hil::open_for(&iface, cfg.rig.0, can::PLANT)?);
+            let (o, tap) = (rt.node(&iface), log.tap(&iface)?);
             let run = on_runtime(async {
                 Ok(hil::run_bench(&cfg, &sc, cbus, pbus, &o, scenario.seed, hil::stop_on_signals()).await?)
             })?;

@@ -157,6 +157,10 @@ pub enum SetName {
     /// Every kind of injected fault on a high- and a low-friction stop (not
     /// a league: `compare` prints the fault matrix, docs/RESULTS.md).
     Faults,
+    /// Stops with the wheel speeds every 1, 5, 10 and 20 ms (not a league:
+    /// `compare` prints what the slower frames cost, docs/RESULTS.md).
+    #[value(name = "sensor-cycles")]
+    SensorCycles,
     /// A small subset of the others, for CI.
     Reduced,
     /// Every set above except `reduced`.
@@ -165,7 +169,7 @@ pub enum SetName {
 
 impl SetName {
     /// Every set, in the order of `all`, then `reduced` and `all`.
-    pub const EVERY: [SetName; 10] = [
+    pub const EVERY: [SetName; 11] = [
         Self::Surfaces,
         Self::MuJumps,
         Self::SplitMu,
@@ -174,6 +178,7 @@ impl SetName {
         Self::Robustness,
         Self::Pedal30Noise,
         Self::Faults,
+        Self::SensorCycles,
         Self::Reduced,
         Self::All,
     ];
@@ -198,6 +203,9 @@ impl SetName {
             }
             Self::Pedal30Noise => "30 % pedal, 3 x sensor noise, dry asphalt at 50 and 100 km/h: must never trigger ABS",
             Self::Faults => "every bus and model fault of docs/scenarios.md on dry asphalt, wet asphalt and snow at 100 km/h",
+            Self::SensorCycles => {
+                "dry, wet, snow, ice, a jump and split-mu with the wheel speeds every 1, 5, 10 and 20 ms (what slower frames cost)"
+            }
             Self::Reduced => "a CI subset of the sets above",
             Self::All => "the union of every set but reduced",
         }
@@ -214,6 +222,10 @@ impl SetName {
             Self::Robustness => robustness(),
             Self::Pedal30Noise => pedal30_noise(),
             Self::Faults => fault_cases(),
+            Self::SensorCycles => {
+                let all = Self::All.cases();
+                SENSOR_CYCLE_CASES.iter().filter_map(|n| all.iter().find(|c| c.name == *n).cloned()).collect()
+            }
             Self::Reduced => {
                 let all = Self::All.cases();
                 REDUCED.iter().filter_map(|name| all.iter().find(|c| c.name == *name).cloned()).collect()
@@ -224,9 +236,22 @@ impl SetName {
 
     /// Whether `all` includes the set.
     pub fn in_all(self) -> bool {
-        !matches!(self, Self::Reduced | Self::All | Self::Faults)
+        !matches!(self, Self::Reduced | Self::All | Self::Faults | Self::SensorCycles)
     }
 }
+
+/// The stops of the `sensor-cycles` set: high and low friction at two
+/// speeds, a jump and split-mu.
+pub const SENSOR_CYCLE_CASES: [&str; 8] = [
+    "dry-asphalt-50",
+    "dry-asphalt-100",
+    "wet-jennite-100",
+    "snow-100",
+    "ice-50",
+    "ice-100",
+    "jump-dry-asphalt-to-ice-100",
+    "split-dry-asphalt-ice-100",
+];
 
 /// Surfaces of the `faults` set; the first two are high-friction.
 pub const FAULT_SURFACES: [&str; 3] = ["dry-asphalt", "wet-asphalt", "snow"];

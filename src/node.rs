@@ -9,9 +9,9 @@
 
 use crate::bus::{CanBus, Received};
 use crate::can::codec::{
-    self, ChassisMsg, Decoded, DutyMsg, EcbCurrentsMsg, Faults, NodeState, StatusMsg, WheelSpeedsMsg,
+    self, ChassisMsg, Codec, Decoded, DutyMsg, EcbCurrentsMsg, Faults, NodeState, StatusMsg, WheelSpeedsMsg,
 };
-use crate::can::messages as m;
+use crate::can::rig::{Group, Rig};
 use crate::can::{CanFrame, E2eCheck, E2eReceiver, E2eSender, E2eStats};
 use crate::config::Config;
 use crate::control::monitor::{CoilMonitor, Input, StuckSpeed};
@@ -48,6 +48,13 @@ impl Outbox {
         if self.len < Self::CAPACITY {
             self.frames[self.len] = Some(f);
             self.len += 1;
+        }
+    }
+
+    /// Adds a frame the profile maps (an unmapped one is not sent).
+    fn push_some(&mut self, f: Option<CanFrame>) {
+        if let Some(f) = f {
+            self.push(f);
         }
     }
 
@@ -104,47 +111,63 @@ impl RxStats {
     }
 }
 
-/// What a node consumes, from the DBC: each message it receives, with an
-/// E2E receiver for the protected ones.
+/// An identifier as the profile's tables hold it: raw value and whether it
+/// is a 29-bit one.
+type IdKey = (u32, bool);
+
+fn key_of(id: embedded_can::Id) -> IdKey {
+    (crate::can::frame::raw_id(id), matches!(id, embedded_can::Id::Extended(_)))
+}
+
+fn frame_key(f: &CanFrame) -> IdKey {
+    key_of(embedded_can::Frame::id(f))
+}
+
+/// What a node consumes, from its profile: each message it receives, with
+/// an E2E receiver for the protected ones (the profile's CRC and counter
+/// layout).
 #[derive(Debug, Clone)]
 struct RxSet {
-    entries: Vec<(u32, Option<E2eReceiver>)>,
+    entries: Vec<(IdKey, Option<E2eReceiver>)>,
 }
 
 impl RxSet {
-    /// The receive set of DBC node `node`, accepting counter gaps up to `gap`.
-    fn of_node(node: &'static str, gap: u8) -> Self {
-        let entries = crate::can::received_by(node).map(|m| (m.id, m.e2e_data_id.map(|d| E2eReceiver::new(d, gap))));
-        Self { entries: entries.collect() }
+    /// The receive set of the messages carrying `groups` in `rig` (those it
+    /// maps), accepting counter gaps up to `gap`.
+    fn of_groups(rig: &Rig, groups: &[Group], gap: u8) -> Self {
+        let entries = groups
+            .iter()
+            .filter_map(|g| {
+                let (id, msg) = (rig.id_of(*g)?, rig.msg_of(*g)?);
+                let rx = rig.e2e_layout(msg).map(|(data_id, l)| E2eReceiver::with_layout(data_id, gap, l));
+                Some((key_of(id), rx))
+            })
+            .collect();
+        Self { entries }
     }
 
-    fn receiver(&mut self, id: embedded_can::Id) -> Option<&mut E2eReceiver> {
-        self.receiver_raw(crate::can::frame::raw_id(id))
+    fn receiver(&mut self, id: IdKey) -> Option<&mut E2eReceiver> {
+        self.entries.iter_mut().find(|(k, _)| *k == id).and_then(|(_, rx)| rx.as_mut())
     }
 
-    fn receiver_raw(&mut self, id: u32) -> Option<&mut E2eReceiver> {
-        self.entries.iter_mut().find(|(rid, _)| *rid == id).and_then(|(_, rx)| rx.as_mut())
-    }
-
-    fn e2e_stats(&self, id: embedded_can::Id) -> E2eStats {
-        let id = crate::can::frame::raw_id(id);
+    fn e2e_stats(&self, id: IdKey) -> E2eStats {
         self.entries
             .iter()
-            .find(|(rid, _)| *rid == id)
+            .find(|(k, _)| *k == id)
             .and_then(|(_, rx)| rx.as_ref())
             .map_or_else(E2eStats::default, |r| r.stats)
     }
 
     /// Decodes and, for protected identifiers, E2E-checks a frame.
-    fn check_and_decode(&mut self, frame: &CanFrame, stats: &mut RxStats) -> Option<Decoded> {
+    fn check_and_decode(&mut self, codec: Codec<'_>, frame: &CanFrame, stats: &mut RxStats) -> Option<Decoded> {
         stats.received += 1;
-        if let Some(rx) = self.receiver(embedded_can::Frame::id(frame)) {
+        if let Some(rx) = self.receiver(frame_key(frame)) {
             if !rx.check(embedded_can::Frame::data(frame)).accepted() {
                 stats.rejected_e2e += 1;
                 return None;
             }
         }
-        match codec::decode(frame) {
+        match codec.decode(frame) {
             Ok(d) => Some(d),
             Err(_) => {
                 stats.decode_errors += 1;
@@ -167,9 +190,60 @@ impl Freshness {
     }
 }
 
-/// Cycle time of a generated message type, from the DBC.
-fn cycle_of(id: embedded_can::Id) -> Duration {
-    crate::can::spec_of(id).cycle_time()
+/// Cycle time of a group in `rig`, `fallback` when it does not map it.
+fn cycle_of(rig: &Rig, g: Group, fallback: Duration) -> Duration {
+    rig.cycle_of(g).unwrap_or(fallback)
+}
+
+/// A timeout configured for the built-in 1 ms cycle, for a message of
+/// `cycle`: as many of its own cycles (a 10 ms message with the default 5 ms
+/// sensor timeout times out after 50 ms, never between two of its frames).
+fn timeout_for(configured: Duration, cycle: Duration) -> Duration {
+    let cycles = u32::try_from(cycle.as_millis().max(1)).unwrap_or(u32::MAX);
+    configured.saturating_mul(cycles)
+}
+
+/// The controller's coil monitor (current frames every `currents_cycles`
+/// ticks) and input checks, from its actuator calibration.
+fn monitors(cfg: &Config, currents_cycles: usize) -> (CoilMonitor, InputChecks) {
+    let a = &cfg.controller.actuator;
+    // The supply through the coil: the largest current a coil can carry.
+    let full_a = a.supply_voltage_v / a.coil_resistance_ohm.max(1e-6);
+    // kp = L w and ki = R w (actuator calibration): L / R = kp / ki.
+    let tau_s = a.kp_v_per_a / a.ki_v_per_as.max(1e-9);
+    let coils = CoilMonitor::new(full_a, tau_s, 1e-3, currents_cycles);
+    (coils, InputChecks { current_max_a: full_a, ..InputChecks::default() })
+}
+
+/// The groups the controller reads, in the order of its per-input counters.
+const CONTROLLER_INPUTS: [Group; 3] = [Group::WheelSpeeds, Group::EcbCurrents, Group::Chassis];
+
+/// Every input silent this long: the stop is over (the plant or the rig's
+/// sensors are gone). The controller goes back to `Idle` and starts afresh
+/// on the next fresh frames, as at power-up: its speed estimate, slip laws,
+/// monitors and latched channel faults belong to the stop that ended. A
+/// real ECU re-arms on its ignition cycle; a bench node on the next stop.
+pub const REARM_AFTER: Duration = Duration::from_secs(1);
+
+/// The groups the plant reads.
+const PLANT_INPUTS: [Group; 3] = [Group::Duty, Group::Status, Group::TorqueCmd];
+
+/// Flag of a 29-bit identifier in [`receive_ids`] (the kernel's `CAN_EFF_FLAG`).
+pub const EXTENDED_FLAG: u32 = 0x8000_0000;
+
+/// The identifiers DBC node `node` ([`crate::can::CONTROLLER`] or
+/// [`crate::can::PLANT`]) receives under `rig`, for its socket's receive
+/// filter; a 29-bit one carries [`EXTENDED_FLAG`].
+pub fn receive_ids(rig: &Rig, node: &str) -> Vec<u32> {
+    let groups: &[Group] = if node == crate::can::PLANT { &PLANT_INPUTS } else { &CONTROLLER_INPUTS };
+    groups
+        .iter()
+        .filter_map(|g| rig.id_of(*g))
+        .map(|id| match key_of(id) {
+            (raw, true) => raw | EXTENDED_FLAG,
+            (raw, false) => raw,
+        })
+        .collect()
 }
 
 /// The brake-controller node.
@@ -177,7 +251,13 @@ fn cycle_of(id: embedded_can::Id) -> Duration {
 pub struct ControllerNode {
     ctrl: Controller,
     state: NodeState,
-    timeout: Duration,
+    codec: Codec<'static>,
+    /// Per input (speeds, currents, chassis): identifier, cycle time and
+    /// timeout.
+    inputs: [IdKey; 3],
+    input_cycles: [Duration; 3],
+    timeouts: [Duration; 3],
+    duty_cycle: Duration,
     rx: RxSet,
     speeds: (Freshness, WheelSpeedsMsg),
     currents: (Freshness, EcbCurrentsMsg),
@@ -214,6 +294,13 @@ pub struct ControllerNode {
     sent_duty: Wheels<f64>,
     /// More than one `EcbCurrents` frame was accepted this tick.
     currents_burst: bool,
+    /// Duty of the last duty frame sent (a duty slower than the loop).
+    last_sent_duty: Wheels<f64>,
+    /// The monitors and checks as built, for a re-arm.
+    coils_init: CoilMonitor,
+    checks_init: InputChecks,
+    /// Times the node went back to `Idle` after [`REARM_AFTER`] of silence.
+    pub rearms: u64,
 }
 
 /// The controller's plausibility state for its three inputs.
@@ -281,24 +368,32 @@ fn failed_index(c: &Channels<4>) -> usize {
     c.failed.iter().rposition(|f| *f).unwrap_or(0)
 }
 
-/// The controller's inputs, in the order of its per-input counters.
-const CONTROLLER_INPUTS: [embedded_can::Id; 3] =
-    [m::WheelSpeeds::MESSAGE_ID, m::EcbCurrents::MESSAGE_ID, m::ChassisSensors::MESSAGE_ID];
-
 impl ControllerNode {
     /// A controller node from a configuration.
     pub fn new(cfg: &Config) -> Self {
         let f = &cfg.controller.faults;
+        let rig = cfg.rig.0;
+        let timeout = Duration::from_millis(u64::from(f.sensor_timeout_ms));
+        let input_cycles = CONTROLLER_INPUTS.map(|g| cycle_of(rig, g, crate::time::PERIOD_1KHZ));
+        // The inputs are required signals: `Rig::compile` refuses a profile
+        // without them, so the fallback identifier is never used.
+        let inputs = CONTROLLER_INPUTS.map(|g| rig.id_of(g).map_or((u32::MAX, true), key_of));
+        let currents_cycles = input_cycles[1].as_millis().clamp(1, 64) as usize;
+        let (coils, checks) = monitors(cfg, currents_cycles);
         Self {
             ctrl: Controller::new(&cfg.controller),
             state: NodeState::Idle,
-            timeout: Duration::from_millis(u64::from(f.sensor_timeout_ms)),
-            rx: RxSet::of_node(crate::can::CONTROLLER, f.max_counter_gap),
+            codec: Codec { rig },
+            inputs,
+            input_cycles,
+            timeouts: input_cycles.map(|c| timeout_for(timeout, c)),
+            duty_cycle: cycle_of(rig, Group::Duty, crate::time::PERIOD_1KHZ),
+            rx: RxSet::of_groups(rig, &CONTROLLER_INPUTS, f.max_counter_gap),
             speeds: Default::default(),
             currents: Default::default(),
             chassis: Default::default(),
             tx_duty: E2eSender::default(),
-            status_cycle: cycle_of(m::ControllerStatus::MESSAGE_ID),
+            status_cycle: cycle_of(rig, Group::Status, Duration::from_millis(10)),
             e2e_rejects_since_status: 0,
             stats: RxStats::default(),
             last: ControllerOutputs::default(),
@@ -311,21 +406,32 @@ impl ControllerNode {
             too_fast: [0; 3],
             counter_anomalies: [0; 3],
             detections: Detections::default(),
-            coils: CoilMonitor::new(
-                cfg.controller.actuator.supply_voltage_v / cfg.controller.actuator.coil_resistance_ohm.max(1e-6),
-                // kp = L w and ki = R w (actuator calibration): L / R = kp / ki.
-                cfg.controller.actuator.kp_v_per_a / cfg.controller.actuator.ki_v_per_as.max(1e-9),
-                1e-3,
-            ),
             stuck: StuckSpeed::default(),
             sent_duty: Wheels::splat(0.0),
             currents_burst: false,
-            checks: InputChecks {
-                current_max_a: cfg.controller.actuator.supply_voltage_v
-                    / cfg.controller.actuator.coil_resistance_ohm.max(1e-6),
-                ..InputChecks::default()
-            },
+            last_sent_duty: Wheels::splat(0.0),
+            coils_init: coils,
+            checks_init: checks.clone(),
+            rearms: 0,
+            coils,
+            checks,
         }
+    }
+
+    /// Back to `Idle` after [`REARM_AFTER`] of silence on every input: the
+    /// controller, monitors and checks as built (in place: nothing
+    /// allocates); the counts and detections of the run are kept.
+    fn rearm(&mut self) {
+        self.state = NodeState::Idle;
+        self.ctrl.reset();
+        self.coils = self.coils_init;
+        self.checks.clone_from(&self.checks_init);
+        self.stuck = StuckSpeed::default();
+        self.last = ControllerOutputs::default();
+        self.faults = Faults::default();
+        self.sent_duty = Wheels::splat(0.0);
+        self.last_sent_duty = Wheels::splat(0.0);
+        self.rearms += 1;
     }
 
     /// The node state.
@@ -348,7 +454,7 @@ impl ControllerNode {
 
     /// E2E counts per protected input: wheel speeds, currents, chassis.
     pub fn e2e_stats(&self) -> [E2eStats; 3] {
-        CONTROLLER_INPUTS.map(|id| self.rx.e2e_stats(id))
+        self.inputs.map(|id| self.rx.e2e_stats(id))
     }
 
     /// Feeds one received frame in tick `now`. An input frame is checked,
@@ -356,12 +462,12 @@ impl ControllerNode {
     /// against the physics since the last accepted one (an implausible frame
     /// is dropped and its counter check undone), then its counter.
     pub fn on_frame(&mut self, rx: &Received, now: Tick) {
-        let id = crate::can::frame::raw_id(embedded_can::Frame::id(&rx.frame));
-        let decoded = match CONTROLLER_INPUTS.iter().position(|i| crate::can::frame::raw_id(*i) == id) {
+        let id = frame_key(&rx.frame);
+        let decoded = match self.inputs.iter().position(|i| *i == id) {
             Some(input) => self.check_input(input, rx, now),
             None => {
                 let rejected_before = self.stats.rejected_e2e;
-                let d = self.rx.check_and_decode(&rx.frame, &mut self.stats);
+                let d = self.rx.check_and_decode(self.codec, &rx.frame, &mut self.stats);
                 self.e2e_rejects_since_status += self.stats.rejected_e2e - rejected_before;
                 d
             }
@@ -379,22 +485,46 @@ impl ControllerNode {
         self.newest_sensor_timestamp = Some(rx.timestamp);
     }
 
+    /// Milliseconds since an input's last accepted frame, for its
+    /// plausibility limits (which are per 1 ms: a slower message may move as
+    /// far in one of its cycles as ours in as many milliseconds): the frames
+    /// its counter says passed, or without a counter the time since the
+    /// last one, times its cycle.
+    fn plausibility_cycles(&self, input: usize, outcome: E2eCheck, counted: bool, now: Tick) -> u8 {
+        let cycle = self.input_cycles[input];
+        let frames = match outcome {
+            E2eCheck::OkSomeLost { lost } => lost.saturating_add(1),
+            _ if !counted => {
+                let last = [self.speeds.0, self.currents.0, self.chassis.0][input].last;
+                let since = last.map_or(cycle, |t| now.since(t).max(cycle));
+                u8::try_from(since.as_millis() / cycle.as_millis().max(1)).unwrap_or(u8::MAX)
+            }
+            _ => 1,
+        };
+        let cycle_ms = u8::try_from(cycle.as_millis().max(1)).unwrap_or(u8::MAX);
+        frames.max(1).saturating_mul(cycle_ms)
+    }
+
     /// The checks of one input frame (`input` indexes [`CONTROLLER_INPUTS`]);
     /// the decoded frame if it may be used.
     fn check_input(&mut self, input: usize, rx: &Received, now: Tick) -> Option<Decoded> {
         self.stats.received += 1;
-        let cycle_s = cycle_of(CONTROLLER_INPUTS[input]).as_secs_f64();
-        if !self.checks.rate[input].admit(now.time().as_secs_f64(), cycle_s) {
+        let cycle = self.input_cycles[input];
+        if !self.checks.rate[input].admit(now.time().as_secs_f64(), cycle.as_secs_f64()) {
             self.detections.note(Detection::TooFast, now.time());
             self.too_fast[input] += 1;
             self.stats.too_fast += 1;
             self.checks.too_fast_since_status = true;
         }
-        let id = crate::can::frame::raw_id(embedded_can::Frame::id(&rx.frame));
+        let id = frame_key(&rx.frame);
         let data = embedded_can::Frame::data(&rx.frame);
-        let e2e = self.rx.receiver_raw(id)?;
-        let before = e2e.seq();
-        let outcome = e2e.check(data);
+        // An input the profile leaves unprotected has no counter: every
+        // frame is in sequence, its cycles counted from the time since the
+        // last accepted one.
+        let (before, outcome) = match self.rx.receiver(id) {
+            Some(e2e) => (Some(e2e.seq()), e2e.check(data)),
+            None => (None, E2eCheck::Ok),
+        };
         let e2e_reject = |node: &mut Self, d: Detection| {
             node.detections.note(d, now.time());
             node.stats.rejected_e2e += 1;
@@ -404,17 +534,14 @@ impl ControllerNode {
             e2e_reject(self, Detection::E2e);
             return None;
         }
-        let decoded = match codec::decode(&rx.frame) {
+        let decoded = match self.codec.decode(&rx.frame) {
             Ok(d) => d,
             Err(_) => {
                 self.stats.decode_errors += 1;
                 return None;
             }
         };
-        let cycles = match outcome {
-            E2eCheck::OkSomeLost { lost } => lost.saturating_add(1),
-            _ => 1,
-        };
+        let cycles = self.plausibility_cycles(input, outcome, before.is_some(), now);
         let verdict = self.checks.verdict(&decoded, cycles, outcome.accepted());
         if let Some((w, d)) = self.checks.newly_failed.take() {
             let d = match (d, &decoded) {
@@ -432,7 +559,7 @@ impl ControllerNode {
         match verdict {
             Verdict::Implausible => {
                 self.detections.note(Detection::Implausible, now.time());
-                if let Some(e2e) = self.rx.receiver_raw(id) {
+                if let (Some(e2e), Some(before)) = (self.rx.receiver(id), before) {
                     e2e.undo(before, outcome);
                 }
                 self.implausible[input] += 1;
@@ -456,12 +583,17 @@ impl ControllerNode {
         Some(decoded)
     }
 
+    /// Whether each input (speeds, currents, chassis) is within its timeout.
+    fn fresh(&self, now: Tick) -> [bool; 3] {
+        let to = self.timeouts;
+        [self.speeds.0.fresh(now, to[0]), self.currents.0.fresh(now, to[1]), self.chassis.0.fresh(now, to[2])]
+    }
+
     /// Input freshness: counts each input going stale (and resynchronises
     /// its E2E receiver: the sender may have restarted with any counter).
     fn freshness(&mut self, now: Tick) -> [bool; 3] {
-        let to = self.timeout;
-        let ok = [self.speeds.0.fresh(now, to), self.currents.0.fresh(now, to), self.chassis.0.fresh(now, to)];
-        for (i, id) in CONTROLLER_INPUTS.into_iter().enumerate() {
+        let ok = self.fresh(now);
+        for (i, id) in self.inputs.into_iter().enumerate() {
             if self.was_fresh[i] && !ok[i] {
                 self.detections.note(Detection::Timeout, now.time());
                 self.sensor_timeouts[i] += 1;
@@ -482,8 +614,12 @@ impl ControllerNode {
     /// (at their DBC cycle time).
     pub fn tick(&mut self, now: Tick, out: &mut Outbox) {
         out.clear();
-        let to = self.timeout;
-        let all_fresh = self.speeds.0.fresh(now, to) && self.currents.0.fresh(now, to) && self.chassis.0.fresh(now, to);
+        let fresh = self.fresh(now);
+        let newest = [self.speeds.0.last, self.currents.0.last, self.chassis.0.last].into_iter().flatten().max();
+        if self.state != NodeState::Idle && newest.is_some_and(|t| now.since(t) >= REARM_AFTER) {
+            self.rearm();
+        }
+        let all_fresh = fresh.iter().all(|f| *f);
         match self.state {
             NodeState::Idle if all_fresh => self.state = NodeState::Armed,
             NodeState::Idle => return,
@@ -523,14 +659,18 @@ impl ControllerNode {
             self.last.abs_active[w] = false;
         }
         self.sent_duty = Wheels::splat(0.0);
-        if self.state == NodeState::Running {
+        if self.state == NodeState::Running && now.is_due(self.duty_cycle) {
             let duty = DutyMsg { duty: self.last.duty, abs_active: self.last.abs_active };
-            out.push(codec::encode_duty(&duty, &mut self.tx_duty));
+            out.push_some(self.codec.duty(&duty, &mut self.tx_duty));
             self.sent_duty = self.last.duty;
+        } else if self.state == NodeState::Running {
+            // A duty slower than the loop: the last one sent still applies.
+            self.sent_duty = self.last_sent_duty;
         }
+        self.last_sent_duty = self.sent_duty;
         if now.is_due(self.status_cycle) {
-            out.push(codec::encode_status(&self.status()));
-            out.push(codec::encode_torque_cmd(&codec::TorqueCmdMsg { torque_nm: self.last.torque_cmd_nm }));
+            out.push_some(self.codec.status(&self.status()));
+            out.push_some(self.codec.torque_cmd(&codec::TorqueCmdMsg { torque_nm: self.last.torque_cmd_nm }));
             self.e2e_rejects_since_status = 0;
             self.checks.implausible_since_status = false;
             self.checks.too_fast_since_status = false;
@@ -545,18 +685,25 @@ impl ControllerNode {
     /// used, and whether its coil has failed.
     fn monitor(&mut self, now: Tick) -> (Wheels<bool>, Wheels<bool>, Wheels<bool>) {
         let t = now.time();
-        let this_tick = [self.speeds.0.last, self.currents.0.last, self.chassis.0.last].map(|l| l == Some(t));
-        if self.state == NodeState::Running && this_tick.iter().any(|x| !x) {
+        let last = [self.speeds.0.last, self.currents.0.last, self.chassis.0.last];
+        let this_tick = last.map(|l| l == Some(t));
+        // Overdue: no frame for a whole cycle of its own (every tick for a
+        // 1 ms message).
+        let overdue: [bool; 3] = std::array::from_fn(|i| last[i].is_none_or(|l| now.since(l) >= self.input_cycles[i]));
+        if self.state == NodeState::Running && overdue.iter().any(|x| *x) {
             self.detections.note(Detection::FrameMissing, t);
         }
         let r = self.ctrl.params().vehicle.wheel_radius_m;
-        if !this_tick[0] {
+        let speeds_dt_s = self.input_cycles[0].as_secs_f64();
+        if overdue[0] {
             self.stuck.reset();
-        } else if self.stuck.step(&self.speeds.1.speed_radps, self.chassis.1.long_accel_mps2, r, now.dt_s()).is_some() {
+        } else if this_tick[0]
+            && self.stuck.step(&self.speeds.1.speed_radps, self.chassis.1.long_accel_mps2, r, speeds_dt_s).is_some()
+        {
             self.detections.note(Detection::SpeedStuck, t);
         }
         let burst = std::mem::take(&mut self.currents_burst);
-        let input = match (this_tick[1], self.currents.0.fresh(now, self.timeout)) {
+        let input = match (this_tick[1], self.currents.0.fresh(now, self.timeouts[1])) {
             (true, _) if burst => Input::Burst,
             (true, _) => Input::New,
             (false, true) => Input::Missing,
@@ -594,8 +741,8 @@ impl ControllerNode {
         // Nothing is regulated any more: the status says so.
         self.last.abs_active = Wheels::splat(false);
         let duty = DutyMsg { duty: Wheels::splat(0.0), abs_active: Wheels::splat(false) };
-        out.push(codec::encode_duty(&duty, &mut self.tx_duty));
-        out.push(codec::encode_status(&self.status()));
+        out.push_some(self.codec.duty(&duty, &mut self.tx_duty));
+        out.push_some(self.codec.status(&self.status()));
         self.stats.sent += out.len() as u64;
     }
 }
@@ -628,8 +775,15 @@ pub struct PlantNode {
     plant: Plant,
     scenario: Scenario,
     settings: PlantSettings,
+    codec: Codec<'static>,
     rx: RxSet,
-    instrumentation_cycle: Duration,
+    duty_id: IdKey,
+    duty_cycle: Duration,
+    duty_timeout: Duration,
+    /// Cycle times of the sensor messages (speeds, currents, chassis) and
+    /// of the instrumentation ones (wheel torques, truth).
+    sensor_cycles: [Duration; 3],
+    instrumentation_cycles: [Duration; 2],
     status_cycle: Duration,
     tx_speeds: E2eSender,
     tx_currents: E2eSender,
@@ -681,13 +835,25 @@ impl PlantNode {
             scenario.initial_speed_mps,
             seed,
         );
+        let rig = cfg.rig.0;
+        let period = crate::time::PERIOD_1KHZ;
+        let duty_cycle = cycle_of(rig, Group::Duty, period);
+        let duty_timeout = Duration::from_millis(u64::from(cfg.plant.duty_timeout_ms));
+        let ten_ms = Duration::from_millis(10);
         Self {
             plant,
             scenario: scenario.clone(),
             settings: cfg.plant.clone(),
-            rx: RxSet::of_node(crate::can::PLANT, cfg.controller.faults.max_counter_gap),
-            instrumentation_cycle: cycle_of(m::WheelTorques::MESSAGE_ID),
-            status_cycle: cycle_of(m::ControllerStatus::MESSAGE_ID),
+            codec: Codec { rig },
+            rx: RxSet::of_groups(rig, &PLANT_INPUTS, cfg.controller.faults.max_counter_gap),
+            // Duty is a required signal: `Rig::compile` refuses a profile
+            // without it, so the fallback identifier is never used.
+            duty_id: rig.id_of(Group::Duty).map_or((u32::MAX, true), key_of),
+            duty_cycle,
+            duty_timeout: timeout_for(duty_timeout, duty_cycle),
+            sensor_cycles: CONTROLLER_INPUTS.map(|g| cycle_of(rig, g, period)),
+            instrumentation_cycles: [Group::WheelTorques, Group::Truth].map(|g| cycle_of(rig, g, ten_ms)),
+            status_cycle: cycle_of(rig, Group::Status, ten_ms),
             tx_speeds: E2eSender::default(),
             tx_currents: E2eSender::default(),
             tx_chassis: E2eSender::default(),
@@ -708,7 +874,8 @@ impl PlantNode {
             elapsed_ticks: 0,
             pedal: 0.0,
             dyno: crate::scenario::DynoSweep::of(scenario),
-            faults: FaultInjector::new(
+            faults: FaultInjector::on(
+                rig,
                 &scenario.faults,
                 seed,
                 cfg.ecb.full_current_a(),
@@ -741,10 +908,9 @@ impl PlantNode {
 
     /// Feeds one received frame in tick `now`.
     pub fn on_frame(&mut self, rx: &Received, now: Tick) {
-        let id = crate::can::frame::raw_id(embedded_can::Frame::id(&rx.frame));
         let t_s = now.time().as_secs_f64();
-        if id == crate::can::frame::raw_id(m::PwmDuty::MESSAGE_ID) {
-            if !self.rate[0].admit(t_s, cycle_of(m::PwmDuty::MESSAGE_ID).as_secs_f64()) {
+        if frame_key(&rx.frame) == self.duty_id {
+            if !self.rate[0].admit(t_s, self.duty_cycle.as_secs_f64()) {
                 self.stats.too_fast += 1;
             }
             if let Some(d) = self.check_duty(rx) {
@@ -756,7 +922,7 @@ impl PlantNode {
             return;
         }
         let logging_cycle_s = self.status_cycle.as_secs_f64();
-        match self.rx.check_and_decode(&rx.frame, &mut self.stats) {
+        match self.rx.check_and_decode(self.codec, &rx.frame, &mut self.stats) {
             Some(Decoded::Status(s)) => {
                 let in_rate = self.rate[1].admit(t_s, logging_cycle_s);
                 if in_rate && self.status_fits_duty(&s, now) {
@@ -788,20 +954,30 @@ impl PlantNode {
     /// been commanded (the 10-bit signal holds up to 102.3 %); such a frame
     /// is dropped and its counter check undone.
     fn check_duty(&mut self, rx: &Received) -> Option<DutyMsg> {
-        let e2e = self.rx.receiver(m::PwmDuty::MESSAGE_ID)?;
         self.stats.received += 1;
-        let before = e2e.seq();
-        let outcome = e2e.check(embedded_can::Frame::data(&rx.frame));
+        let codec = self.codec;
+        // A duty message the profile leaves unprotected is always in
+        // sequence.
+        let (e2e, before, outcome) = match self.rx.receiver(self.duty_id) {
+            Some(e2e) => {
+                let before = e2e.seq();
+                let outcome = e2e.check(embedded_can::Frame::data(&rx.frame));
+                (Some(e2e), Some(before), outcome)
+            }
+            None => (None, None, E2eCheck::Ok),
+        };
         if matches!(outcome, E2eCheck::WrongCrc { .. } | E2eCheck::InvalidCounter(_)) {
             self.stats.rejected_e2e += 1;
             return None;
         }
-        let Ok(Decoded::Duty(d)) = codec::decode(&rx.frame) else {
+        let Ok(Decoded::Duty(d)) = codec.decode(&rx.frame) else {
             self.stats.decode_errors += 1;
             return None;
         };
         if d.duty.iter().any(|x| !(0.0..=1.0 + 1e-6).contains(x)) {
-            e2e.undo(before, outcome);
+            if let (Some(e2e), Some(before)) = (e2e, before) {
+                e2e.undo(before, outcome);
+            }
             self.stats.implausible += 1;
             return None;
         }
@@ -850,8 +1026,7 @@ impl PlantNode {
     /// Whether duty frames are overdue at tick `now`. Before the first
     /// duty frame the ECBs are simply off (the controller has not armed).
     fn duty_timed_out(&self, now: Tick) -> bool {
-        let timeout = Duration::from_millis(u64::from(self.settings.duty_timeout_ms));
-        self.last_duty.is_some_and(|t| now.since(t) > timeout)
+        self.last_duty.is_some_and(|t| now.since(t) > self.duty_timeout)
     }
 
     /// One tick: applies the duty, steps the plant by one period, fills
@@ -863,7 +1038,7 @@ impl PlantNode {
         let timed_out = self.duty_timed_out(now);
         if timed_out && !self.telemetry.duty_timed_out {
             self.duty_timeouts += 1;
-            if let Some(rx) = self.rx.receiver(m::PwmDuty::MESSAGE_ID) {
+            if let Some(rx) = self.rx.receiver(self.duty_id) {
                 rx.resync();
             }
         }
@@ -903,28 +1078,36 @@ impl PlantNode {
         if !self.faults.is_empty() {
             self.faults.sensors(t_s, &duty, &self.plant.truth().omega_radps, &mut readings);
         }
-        out.push(codec::encode_wheel_speeds(
-            &WheelSpeedsMsg { speed_radps: readings.wheel_speed_radps },
-            &mut self.tx_speeds,
-        ));
-        out.push(codec::encode_ecb_currents(&EcbCurrentsMsg { current_a: readings.current_a }, &mut self.tx_currents));
-        out.push(codec::encode_chassis(
-            &ChassisMsg { long_accel_mps2: readings.long_accel_mps2, pedal: readings.pedal },
-            &mut self.tx_chassis,
-        ));
-        if now.is_due(self.instrumentation_cycle) {
-            let t = self.plant.truth();
-            out.push(codec::encode_wheel_torques(&codec::WheelTorquesMsg { torque_nm: t.brake_torque_nm }));
-            out.push(codec::encode_truth(&codec::TruthMsg {
-                speed_mps: t.speed_mps,
-                distance_m: t.distance_m,
-                time_s: t.time_s,
-            }));
-        }
+        self.publish(now, &readings, out);
         if !self.faults.is_empty() {
             self.inject(now, t_s, out);
         }
         self.stats.sent += out.len() as u64;
+    }
+
+    /// The sensor frames due this tick (each at its profile's cycle), and
+    /// the instrumentation where the profile maps it.
+    fn publish(&mut self, now: Tick, readings: &crate::plant::SensorReadings, out: &mut Outbox) {
+        let (c, cy) = (self.codec, self.sensor_cycles);
+        if now.is_due(cy[0]) {
+            let speeds = WheelSpeedsMsg { speed_radps: readings.wheel_speed_radps };
+            out.push_some(c.wheel_speeds(&speeds, &mut self.tx_speeds));
+        }
+        if now.is_due(cy[1]) {
+            out.push_some(c.ecb_currents(&EcbCurrentsMsg { current_a: readings.current_a }, &mut self.tx_currents));
+        }
+        if now.is_due(cy[2]) {
+            let chassis = ChassisMsg { long_accel_mps2: readings.long_accel_mps2, pedal: readings.pedal };
+            out.push_some(c.chassis(&chassis, &mut self.tx_chassis));
+        }
+        let t = self.plant.truth();
+        if now.is_due(self.instrumentation_cycles[0]) {
+            out.push_some(c.wheel_torques(&codec::WheelTorquesMsg { torque_nm: t.brake_torque_nm }));
+        }
+        if now.is_due(self.instrumentation_cycles[1]) {
+            let truth = codec::TruthMsg { speed_mps: t.speed_mps, distance_m: t.distance_m, time_s: t.time_s };
+            out.push_some(c.truth(&truth));
+        }
     }
 
     /// The bus faults on this tick's frames (fixed buffers: no allocation).

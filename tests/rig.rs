@@ -329,3 +329,111 @@ fn interop_write_rig_vectors() {
     assert!(out.len() > 1000);
     std::fs::write(dir.join("rig_vectors.json"), serde_json::to_string(&out).unwrap()).unwrap();
 }
+
+// ---- The nodes on a rig profile (in process) ----
+
+use abs_hil::config::{Config, RigRef};
+use abs_hil::report::Report;
+use abs_hil::scenario::Scenario;
+use abs_hil::sim::{self, SimOptions};
+
+fn config_on(profile_path: &str) -> Config {
+    let mut cfg = Config::default();
+    cfg.rig = RigRef::leak(profile::load(Path::new(profile_path), cfg.vehicle.wheel_radius_m).unwrap());
+    cfg
+}
+
+fn report(cfg: &Config, scenario: &Scenario, seed: u64) -> (Report, Vec<abs_hil::log::LogFrame>) {
+    let (run, frames) = sim::run_logged(cfg, scenario, SimOptions { seed, bus_latency_ms: 0 }, true);
+    (Report::from_run(&run, seed, 0.0), frames)
+}
+
+#[test]
+fn our_dbc_as_a_profile_gives_the_builtin_results_in_process() {
+    let ours = config_on("docs/examples/rig/abs_hil.toml");
+    assert!(!ours.rig.is_builtin(), "a profile compiled from the file, not the built-in one");
+    // Surfaces, a mu jump and split-mu, a fault entry and bus latency: the
+    // same bytes on the bus, so the same stop to the last sample.
+    let mut faulted = Scenario::load("wet-asphalt").unwrap();
+    faulted.faults = Scenario::parse(
+        "initial_speed_kph = 80\n[[road]]\nfrom_m = 0.0\nsurface = \"wet-asphalt\"\n[[fault]]\nstart_s = 1.0\nduration_s = 0.5\nkind = \"stuck-counter\"\n",
+        Path::new("f.toml"),
+    )
+    .unwrap()
+    .faults;
+    let cases = ["dry-asphalt", "snow", "split-mu", "high-to-low"].map(|s| Scenario::load(s).unwrap());
+    for (sc, latency) in cases.iter().map(|s| (s, 0)).chain([(&faulted, 0), (&cases[0], 3)]) {
+        let opts = SimOptions { seed: 5, bus_latency_ms: latency };
+        let (a, fa) = sim::run_logged(&Config::default(), sc, opts, true);
+        let (b, fb) = sim::run_logged(&ours, sc, opts, true);
+        assert_eq!(a.trace.samples, b.trace.samples, "{}: the stops differ", sc.name);
+        assert_eq!(a.detections, b.detections, "{}", sc.name);
+        assert_eq!(fa, fb, "{}: the frames on the bus differ", sc.name);
+    }
+}
+
+#[test]
+fn the_example_profile_stops_well_in_process_and_speaks_only_its_dbc() {
+    let cfg = config_on(EXAMPLE);
+    let plan = example_plan();
+    let ids: Vec<(u32, bool)> = plan.messages.iter().map(|m| (m.id, m.extended)).collect();
+    for name in ["wet-jennite", "dry-asphalt", "snow", "split-mu"] {
+        let sc = Scenario::load(name).unwrap();
+        let (builtin, _) = report(&Config::default(), &sc, 2);
+        let (r, frames) = report(&cfg, &sc, 2);
+        let s = &r.score;
+        assert!(s.stopped, "{name}: not stopped");
+        let lock = s.lock_time_s.0.iter().copied().fold(0.0, f64::max);
+        assert!(lock <= 0.1, "{name}: a wheel locked {lock} s on the example rig");
+        // 10 ms wheel speeds, 5 ms currents, 20 ms pedal: a few per cent.
+        let (ratio, ours) = (s.stopping_distance_ratio, builtin.score.stopping_distance_ratio);
+        assert!(ratio < ours * 1.05, "{name}: ratio {ratio} on the example rig, {ours} built in");
+        for f in &frames {
+            assert!(ids.contains(&(f.id, f.extended)), "{name}: frame 0x{:X} is not in the example DBC", f.id);
+        }
+        // Every sensor message at its own cycle: 10 ms wheel speeds, so
+        // about one frame of them per 10 ms of the stop.
+        let speeds = frames.iter().filter(|f| f.id == 0x1A0).count() as f64;
+        let expected = s.stop_time_s * 100.0;
+        assert!((speeds - expected).abs() < 0.05 * expected + 5.0, "{name}: {speeds} WHL_SPD frames for {expected}");
+    }
+}
+
+#[test]
+fn slower_wheel_speeds_cost_little_at_10_ms_and_docs_results_md_holds_the_table() {
+    use abs_hil::league::cycles;
+    let rows = cycles::rows(&Config::default(), 1).unwrap();
+    assert_eq!(rows.len(), abs_hil::matrix::SENSOR_CYCLE_CASES.len() * cycles::CYCLES_MS.len());
+    for r in &rows {
+        let one = rows.iter().find(|x| x.case == r.case && x.cycle_ms == 1).unwrap();
+        assert!(r.stopped, "{} at {} ms: not stopped", r.case, r.cycle_ms);
+        if r.cycle_ms <= 10 {
+            // Held between frames, timeouts and plausibility scaled: no
+            // lock, and within 1 % of the 1 ms stop.
+            assert!(r.lock_s <= 0.1, "{} at {} ms: lock {} s", r.case, r.cycle_ms, r.lock_s);
+            assert!(
+                r.distance_m < one.distance_m * 1.01,
+                "{} at {} ms: {} m vs {} m",
+                r.case,
+                r.cycle_ms,
+                r.distance_m,
+                one.distance_m
+            );
+        }
+    }
+    // The 1 ms rows are the built-in profile's stops.
+    let sc = abs_hil::matrix::find("wet-jennite-100").unwrap();
+    let (builtin, _) = report(&Config::default(), &sc.scenario, 1);
+    let one = rows.iter().find(|x| x.case == "wet-jennite-100" && x.cycle_ms == 1).unwrap();
+    assert_eq!(one.distance_m, builtin.score.stopping_distance_m);
+    let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/RESULTS.md")).unwrap();
+    let (begin, end) = abs_hil::league::table::markers(cycles::COMMAND);
+    let i = doc.find(&begin).expect("docs/RESULTS.md has no sensor-cycles block") + begin.len();
+    let j = doc[i..].find(&end).unwrap() + i;
+    assert_eq!(
+        &doc[i..j],
+        cycles::markdown(&rows),
+        "docs/RESULTS.md's sensor-cycles table is stale: regenerate it with \
+         `cargo run --release -- compare --set sensor-cycles --update-doc docs/RESULTS.md`"
+    );
+}

@@ -30,19 +30,18 @@ struct Stop {
 const LATCHING: [Detection; 5] =
     [Detection::EcbOpen, Detection::EcbShort, Detection::CurrentSensor, Detection::SpeedSensor, Detection::SpeedStuck];
 
-/// Runs `scenario` with the controller stalled for `stall_ms` plant ticks at
-/// each of `at_ms` (plant time): it neither reads nor ticks then.
-fn stop(scenario: &str, at_ms: &[u64], stall_ms: u64) -> Stop {
+/// Runs `scenario` to standstill (or its time limit) with `ctrl`, on fresh
+/// ports and a fresh plant; the controller's clock goes on from
+/// `ctrl_index`, and it neither reads nor ticks in the plant ticks
+/// `stalled` says. The plant at the end.
+fn drive(ctrl: &mut ControllerNode, ctrl_index: &mut u64, scenario: &str, stalled: impl Fn(u64) -> bool) -> PlantNode {
     let cfg = Config::default();
     let sc = Scenario::load(scenario).unwrap();
     let bus = VirtualBus::seeded(7);
     let (mut pp, mut cp) = (bus.port(), bus.port());
     let mut plant = PlantNode::new(&cfg, &sc, 7);
-    let mut ctrl = ControllerNode::new(&cfg);
     let mut out = Outbox::default();
-    let mut ctrl_index = 0u64;
-    let max_ticks = (sc.max_time_s * 1000.0) as u64;
-    for index in 0..max_ticks {
+    for index in 0..(sc.max_time_s * 1000.0) as u64 {
         let now = Tick::at_1khz(index);
         while let Ok(Some(rx)) = pp.try_recv() {
             plant.on_frame(&rx, now);
@@ -51,10 +50,9 @@ fn stop(scenario: &str, at_ms: &[u64], stall_ms: u64) -> Stop {
         for f in out.iter() {
             pp.send(f).unwrap();
         }
-        let stalled = at_ms.iter().any(|a| (*a..*a + stall_ms).contains(&index));
-        if !stalled {
-            let now = Tick::at_1khz(ctrl_index);
-            ctrl_index += 1;
+        if !stalled(index) {
+            let now = Tick::at_1khz(*ctrl_index);
+            *ctrl_index += 1;
             while let Ok(Some(rx)) = cp.try_recv() {
                 ctrl.on_frame(&rx, now);
             }
@@ -68,6 +66,14 @@ fn stop(scenario: &str, at_ms: &[u64], stall_ms: u64) -> Stop {
         }
         bus.advance(PERIOD_1KHZ);
     }
+    plant
+}
+
+/// Runs `scenario` with the controller stalled for `stall_ms` plant ticks at
+/// each of `at_ms` (plant time).
+fn stop(scenario: &str, at_ms: &[u64], stall_ms: u64) -> Stop {
+    let mut ctrl = ControllerNode::new(&Config::default());
+    let plant = drive(&mut ctrl, &mut 0, scenario, |i| at_ms.iter().any(|a| (*a..*a + stall_ms).contains(&i)));
     let latched = LATCHING.iter().filter(|d| ctrl.detections.count[**d as usize] > 0).map(|d| d.name()).collect();
     Stop { stopped: plant.truth().stopped, distance_m: plant.truth().distance_m, latched }
 }
@@ -96,4 +102,30 @@ fn controller_stalls_past_the_duty_timeout_latch_no_fault_and_the_stop_completes
             );
         }
     }
+}
+
+/// Runs `scenario` to standstill with `ctrl`; the distance.
+fn stop_with(ctrl: &mut ControllerNode, ctrl_index: &mut u64, scenario: &str) -> f64 {
+    let plant = drive(ctrl, ctrl_index, scenario, |_| false);
+    assert!(plant.truth().stopped, "{scenario}: not stopped");
+    plant.truth().distance_m
+}
+
+#[test]
+fn a_controller_that_saw_one_stop_end_brakes_the_next_as_a_fresh_one() {
+    let cfg = Config::default();
+    let fresh = stop_with(&mut ControllerNode::new(&cfg), &mut 0, "wet-jennite");
+    // One controller, stop after stop, as a bench or a suite over SocketCAN
+    // runs them: the plant silent for a second and a half in between.
+    let mut ctrl = ControllerNode::new(&cfg);
+    let mut index = 0u64;
+    stop_with(&mut ctrl, &mut index, "dry-asphalt");
+    let mut out = Outbox::default();
+    for _ in 0..1500 {
+        ctrl.tick(Tick::at_1khz(index), &mut out);
+        index += 1;
+    }
+    assert_eq!(ctrl.rearms, 1, "the silence ends the stop");
+    let second = stop_with(&mut ctrl, &mut index, "wet-jennite");
+    assert!((second / fresh - 1.0).abs() < 0.005, "second stop {second:.2} m, a fresh controller's {fresh:.2} m");
 }

@@ -82,3 +82,31 @@ fn bad_suites_exit_2_naming_the_file_line_and_key() {
         assert!(!err.contains("panicked"), "{err}");
     }
 }
+
+#[test]
+fn a_case_on_a_rig_profile_runs_on_its_frames_and_a_bad_profile_exits_2() {
+    let example = concat!(env!("CARGO_MANIFEST_DIR"), "/docs/examples/rig/brake_ecu.toml");
+    // The same stop on our frames and on the example rig's (10 ms wheel
+    // speeds): both pass, and the rig's stop is a different one.
+    let text = format!(
+        "[defaults]\ncriteria = {{ max_lock_s = 0.1, max_ratio = 1.1 }}\n\
+         [[case]]\nname = \"ours\"\nscenario = \"wet-jennite\"\n\
+         [[case]]\nname = \"example rig\"\nscenario = \"wet-jennite\"\nrig = \"{example}\"\n"
+    );
+    let (code, stdout, stderr, _dir) = suite(&text, &["--json"]);
+    assert_eq!(code, 0, "{stdout}{stderr}");
+    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    let ratio = |i: usize| v[i]["row"]["ratio"].as_f64().unwrap();
+    assert!(ratio(0) != ratio(1), "the rig case ran on our frames: {stdout}");
+    assert!((ratio(1) / ratio(0) - 1.0).abs() < 0.03, "{stdout}");
+    // --rig applies to every case without its own.
+    let (code, stdout2, stderr, _dir) = suite(&text, &["--json", "--rig", example]);
+    assert_eq!(code, 0, "{stderr}");
+    let w: serde_json::Value = serde_json::from_str(&stdout2).unwrap();
+    assert_eq!(w[0]["row"]["ratio"], v[1]["row"]["ratio"], "--rig: {stdout2}");
+    // A profile that does not exist: exit 2, naming the suite's key and line.
+    let bad = text.replace(example, "missing.toml");
+    let (code, _, stderr, _dir) = suite(&bad, &[]);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(stderr.contains("case[1].rig") && stderr.contains("s.toml:9"), "{stderr}");
+}

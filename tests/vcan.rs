@@ -135,6 +135,88 @@ fn bench_completes_a_wet_jennite_stop_over_vcan() {
     assert!(r["frames_received"].as_u64().unwrap() > 20_000, "frames crossed the bus: {r}");
 }
 
+/// The example rig of docs/examples/rig/: its own IDs (one 29-bit), byte
+/// order, units, cycle times and E2E.
+const RIG: &str = "docs/examples/rig/brake_ecu.toml";
+const RIG_DBC: &str = "docs/examples/rig/brake_ecu.dbc";
+
+#[test]
+fn bench_on_the_example_rig_profile_stops_as_in_process_and_speaks_only_its_dbc() {
+    require_vcan();
+    let file = shm("rig-candump.log");
+    let mut out = None;
+    with_candump(&file, || {
+        let args = ["bench", "--rig", RIG, "--iface", IFACE, "--scenario", "wet-jennite", "--json"];
+        out = Some(Command::new(BIN).args(args).output().unwrap());
+    });
+    let out = out.unwrap();
+    assert!(out.status.success(), "bench --rig failed: {}", String::from_utf8_lossy(&out.stderr));
+    let r = json(&out);
+    assert_eq!(r["stopped"], true, "{r}");
+    for (w, t) in wheels(&r, "lock_time_s").iter().enumerate() {
+        assert!(*t <= 0.1, "wheel {w} locked {t} s on the example rig over vcan");
+    }
+    let sim = Command::new(BIN).args(["sim", "--rig", RIG, "--scenario", "wet-jennite", "--json"]).output().unwrap();
+    assert!(sim.status.success(), "{}", String::from_utf8_lossy(&sim.stderr));
+    let (bench_ratio, sim_ratio) =
+        (r["stopping_distance_ratio"].as_f64().unwrap(), json(&sim)["stopping_distance_ratio"].as_f64().unwrap());
+    assert!(
+        (bench_ratio / sim_ratio - 1.0).abs() <= 0.02,
+        "ratio over vcan {bench_ratio}, in process {sim_ratio}: more than 2 % apart"
+    );
+    // Every frame on the bus is one of the example DBC's messages (the
+    // marker frame with_candump sends aside), and each node's are there.
+    let plan = abs_hil::can::plan::Plan::from_dbc(&std::fs::read_to_string(RIG_DBC).unwrap(), RIG_DBC).unwrap();
+    let ids: Vec<(u32, bool)> = plan.messages.iter().map(|m| (m.id, m.extended)).collect();
+    let text = std::fs::read_to_string(&file).unwrap();
+    let _ = std::fs::remove_file(&file);
+    let mut seen = std::collections::BTreeSet::new();
+    for line in text.lines() {
+        let Ok(Some(l)) = abs_hil::log::candump::parse_line(line.as_bytes()) else { continue };
+        let f = l.frame;
+        if is_marker(&f) {
+            continue;
+        }
+        assert!(ids.contains(&(f.id, f.extended)), "0x{:X} on the bus is not in {RIG_DBC}: {line}", f.id);
+        seen.insert((f.id, f.extended));
+    }
+    for needed in [(0x18FF_1020, true), (0x1A0, false), (0x1A2, false), (0x2C0, false)] {
+        assert!(seen.contains(&needed), "no 0x{:X} in the capture: {seen:?}", needed.0);
+    }
+}
+
+#[test]
+fn a_suite_runs_its_cases_over_vcan_against_the_controller_on_the_bus() {
+    require_vcan();
+    // The controller process stands in for a rig's ECU; the suite runs the
+    // plant, one case after the other. The criteria are loosened for the
+    // guest's jitter, as in bench_completes_a_wet_jennite_stop_over_vcan.
+    let dir = tempfile::tempdir().unwrap();
+    let (suite, xml) = (dir.path().join("s.toml"), dir.path().join("s.xml"));
+    std::fs::write(
+        &suite,
+        "name = \"over vcan\"\n[defaults]\ncriteria = { max_lock_s = 0.1, max_ratio = 1.15 }\n\
+         [[case]]\nscenario = \"wet-jennite\"\n[[case]]\nscenario = \"dry-asphalt\"\nspeed_kph = 40\n",
+    )
+    .unwrap();
+    let mut ctrl = Node::start(&["controller", "--iface", IFACE, "--json"]);
+    ctrl.wait_for("controller started", |l| l.contains("controller started"));
+    let out = Command::new(BIN)
+        .args(["suite", suite.to_str().unwrap(), "--iface", IFACE, "--junit", xml.to_str().unwrap()])
+        .output()
+        .unwrap();
+    ctrl.signal("-TERM");
+    let (_, cerr) = ctrl.finish();
+    assert!(!cerr.contains("panicked"), "{cerr}");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    let x = std::fs::read_to_string(&xml).unwrap();
+    assert!(x.contains("tests=\"2\" failures=\"0\""), "{x}");
+    assert!(stdout.contains("2 passed, 0 failed"), "{stdout}");
+    // The verdicts name the controller on the bus, not a law of ours.
+    assert!(x.contains("external (vcan0)"), "{x}");
+}
+
 #[test]
 fn plant_and_controller_processes_complete_a_stop() {
     require_vcan();
@@ -315,10 +397,11 @@ fn killing_the_plant_puts_the_controller_in_degraded_mode() {
     let warn = ctrl.wait_for("sensor timeout", |l| l.contains("sensor timeout"));
     assert!(warn.contains("degraded"), "{warn}");
     // The guest's jitter alone causes brief timeouts; a dead plant keeps the
-    // controller degraded: two status lines in a row (1 s apart) with faults.
-    for _ in 0..2 {
-        ctrl.wait_for("status line with faults", |l| l.contains("controller tick") && l.contains("faults true"));
-    }
+    // controller degraded for a second, until it takes the stop as over and
+    // re-arms (node::REARM_AFTER): Idle, sending nothing, until fresh frames.
+    let idle = ctrl.wait_for("re-armed", |l| l.contains("the stop is over"));
+    assert!(idle.contains("Idle"), "{idle}");
+    ctrl.wait_for("idle status line", |l| l.contains("controller tick") && l.contains("state Idle"));
     ctrl.signal("-TERM");
     let (out, err) = ctrl.finish();
     assert!(out.status.success() && !err.contains("panicked"), "{err}");
@@ -666,7 +749,7 @@ fn on_vcan(reopen_at_once: bool) -> (OnVcan<PlantRt>, OnVcan<ControllerRt>) {
     require_vcan();
     let (plant, ctrl) = nodes();
     let open = |node| {
-        let mut bus = open_for(IFACE, node).unwrap();
+        let mut bus = open_for(IFACE, abs_hil::can::rig::Rig::builtin(), node).unwrap();
         if reopen_at_once {
             bus.set_backoff(Duration::ZERO);
         }

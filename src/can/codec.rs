@@ -174,33 +174,21 @@ pub enum Decoded {
     Truth(TruthMsg),
 }
 
-fn rig() -> &'static Rig {
-    Rig::builtin()
+/// The encoders and decoder over one profile: the built-in one
+/// ([`Codec::builtin`]) or a rig's. An encoder returns `None` when the
+/// profile does not map the message (an optional one a rig does not carry):
+/// it is then not sent.
+#[derive(Debug, Clone, Copy)]
+pub struct Codec<'r> {
+    /// The profile.
+    pub rig: &'r Rig,
 }
 
-/// Encodes a group of the built-in profile from its own values (in the
-/// order of [`crate::rig::SIGNALS`]). Every group of it is mapped
-/// (`Rig::builtin` compiles only when they are), so the frame is always
-/// there; the empty fallback keeps the function total.
-fn encode(g: Group, vals: &[f64], tx: Option<&mut E2eSender>) -> CanFrame {
-    rig().encode_group(g, vals, tx).unwrap_or_else(|| {
-        CanFrame::from_parts(Id::Standard(embedded_can::StandardId::ZERO), &[]).unwrap_or_else(|| unreachable!())
-    })
-}
-
-/// Encodes `WheelSpeeds` with the next alive counter and its CRC.
-pub fn encode_wheel_speeds(msg: &WheelSpeedsMsg, tx: &mut E2eSender) -> CanFrame {
-    encode(Group::WheelSpeeds, &msg.speed_radps.0, Some(tx))
-}
-
-/// Encodes `EcbCurrents` with the next alive counter and its CRC.
-pub fn encode_ecb_currents(msg: &EcbCurrentsMsg, tx: &mut E2eSender) -> CanFrame {
-    encode(Group::EcbCurrents, &msg.current_a.0, Some(tx))
-}
-
-/// Encodes `ChassisSensors` with the next alive counter and its CRC.
-pub fn encode_chassis(msg: &ChassisMsg, tx: &mut E2eSender) -> CanFrame {
-    encode(Group::Chassis, &[msg.long_accel_mps2, msg.pedal], Some(tx))
+impl Codec<'static> {
+    /// The built-in profile's codec.
+    pub fn builtin() -> Self {
+        Self { rig: Rig::builtin() }
+    }
 }
 
 fn bit(b: bool) -> f64 {
@@ -211,15 +199,9 @@ fn bit(b: bool) -> f64 {
     }
 }
 
-/// Encodes `PwmDuty` with the next alive counter and its CRC.
-pub fn encode_duty(msg: &DutyMsg, tx: &mut E2eSender) -> CanFrame {
-    let [d0, d1, d2, d3] = msg.duty.0;
-    let [a0, a1, a2, a3] = msg.abs_active.0.map(bit);
-    encode(Group::Duty, &[d0, d1, d2, d3, a0, a1, a2, a3], Some(tx))
-}
-
-/// Encodes `ControllerStatus`.
-pub fn encode_status(msg: &StatusMsg) -> CanFrame {
+/// The status frame's values, in the order of its signals in
+/// `crate::rig::SIGNALS`.
+fn status_values(msg: &StatusMsg) -> [f64; 20] {
     let [m0, m1, m2, m3] = msg.abs_mode.0.map(bit);
     let state = match msg.state {
         NodeState::Idle => 0.0,
@@ -230,8 +212,7 @@ pub fn encode_status(msg: &StatusMsg) -> CanFrame {
     let fa = &msg.faults;
     let [w0, w1, w2, w3] = fa.wheel.0.map(bit);
     let [s0, s1, s2, s3] = msg.slip.0;
-    // In the order of the status signals in `crate::rig::SIGNALS`.
-    let vals = [
+    [
         m0,
         m1,
         m2,
@@ -252,23 +233,106 @@ pub fn encode_status(msg: &StatusMsg) -> CanFrame {
         s1,
         s2,
         s3,
-    ];
-    encode(Group::Status, &vals, None)
+    ]
 }
 
-/// Encodes `ControllerTorque`.
+impl Codec<'_> {
+    /// `WheelSpeeds` with the next alive counter and its CRC (where the
+    /// profile protects it).
+    pub fn wheel_speeds(&self, msg: &WheelSpeedsMsg, tx: &mut E2eSender) -> Option<CanFrame> {
+        self.rig.encode_group(Group::WheelSpeeds, &msg.speed_radps.0, Some(tx))
+    }
+
+    /// `EcbCurrents`, protected as the profile says.
+    pub fn ecb_currents(&self, msg: &EcbCurrentsMsg, tx: &mut E2eSender) -> Option<CanFrame> {
+        self.rig.encode_group(Group::EcbCurrents, &msg.current_a.0, Some(tx))
+    }
+
+    /// `ChassisSensors`, protected as the profile says.
+    pub fn chassis(&self, msg: &ChassisMsg, tx: &mut E2eSender) -> Option<CanFrame> {
+        self.rig.encode_group(Group::Chassis, &[msg.long_accel_mps2, msg.pedal], Some(tx))
+    }
+
+    /// `PwmDuty`, protected as the profile says.
+    pub fn duty(&self, msg: &DutyMsg, tx: &mut E2eSender) -> Option<CanFrame> {
+        let [d0, d1, d2, d3] = msg.duty.0;
+        let [a0, a1, a2, a3] = msg.abs_active.0.map(bit);
+        self.rig.encode_group(Group::Duty, &[d0, d1, d2, d3, a0, a1, a2, a3], Some(tx))
+    }
+
+    /// `ControllerStatus`.
+    pub fn status(&self, msg: &StatusMsg) -> Option<CanFrame> {
+        self.rig.encode_group(Group::Status, &status_values(msg), None)
+    }
+
+    /// `ControllerTorque`.
+    pub fn torque_cmd(&self, msg: &TorqueCmdMsg) -> Option<CanFrame> {
+        self.rig.encode_group(Group::TorqueCmd, &msg.torque_nm.0, None)
+    }
+
+    /// `WheelTorques`.
+    pub fn wheel_torques(&self, msg: &WheelTorquesMsg) -> Option<CanFrame> {
+        self.rig.encode_group(Group::WheelTorques, &msg.torque_nm.0, None)
+    }
+
+    /// `VehicleTruth`.
+    pub fn truth(&self, msg: &TruthMsg) -> Option<CanFrame> {
+        self.rig.encode_group(Group::Truth, &[msg.speed_mps, msg.distance_m, msg.time_s], None)
+    }
+
+    /// Decodes any frame of the profile (no E2E check).
+    pub fn decode(&self, frame: &CanFrame) -> Result<Decoded, CodecError> {
+        self.rig.decode(frame)
+    }
+}
+
+/// A built-in frame. Every group of the built-in profile is mapped
+/// (`Rig::builtin` compiles only when they are), so the frame is always
+/// there; the empty fallback keeps the function total.
+fn total(f: Option<CanFrame>) -> CanFrame {
+    f.unwrap_or_else(|| {
+        CanFrame::from_parts(Id::Standard(embedded_can::StandardId::ZERO), &[]).unwrap_or_else(|| unreachable!())
+    })
+}
+
+/// Encodes `WheelSpeeds` (built-in profile) with the next alive counter and its CRC.
+pub fn encode_wheel_speeds(msg: &WheelSpeedsMsg, tx: &mut E2eSender) -> CanFrame {
+    total(Codec::builtin().wheel_speeds(msg, tx))
+}
+
+/// Encodes `EcbCurrents` (built-in profile) with the next alive counter and its CRC.
+pub fn encode_ecb_currents(msg: &EcbCurrentsMsg, tx: &mut E2eSender) -> CanFrame {
+    total(Codec::builtin().ecb_currents(msg, tx))
+}
+
+/// Encodes `ChassisSensors` (built-in profile) with the next alive counter and its CRC.
+pub fn encode_chassis(msg: &ChassisMsg, tx: &mut E2eSender) -> CanFrame {
+    total(Codec::builtin().chassis(msg, tx))
+}
+
+/// Encodes `PwmDuty` (built-in profile) with the next alive counter and its CRC.
+pub fn encode_duty(msg: &DutyMsg, tx: &mut E2eSender) -> CanFrame {
+    total(Codec::builtin().duty(msg, tx))
+}
+
+/// Encodes `ControllerStatus` (built-in profile).
+pub fn encode_status(msg: &StatusMsg) -> CanFrame {
+    total(Codec::builtin().status(msg))
+}
+
+/// Encodes `ControllerTorque` (built-in profile).
 pub fn encode_torque_cmd(msg: &TorqueCmdMsg) -> CanFrame {
-    encode(Group::TorqueCmd, &msg.torque_nm.0, None)
+    total(Codec::builtin().torque_cmd(msg))
 }
 
-/// Encodes `WheelTorques`.
+/// Encodes `WheelTorques` (built-in profile).
 pub fn encode_wheel_torques(msg: &WheelTorquesMsg) -> CanFrame {
-    encode(Group::WheelTorques, &msg.torque_nm.0, None)
+    total(Codec::builtin().wheel_torques(msg))
 }
 
-/// Encodes `VehicleTruth`.
+/// Encodes `VehicleTruth` (built-in profile).
 pub fn encode_truth(msg: &TruthMsg) -> CanFrame {
-    encode(Group::Truth, &[msg.speed_mps, msg.distance_m, msg.time_s], None)
+    total(Codec::builtin().truth(msg))
 }
 
 /// The E2E data ID of a protected identifier (the DBC's `E2EDataID`),
@@ -280,5 +344,5 @@ pub fn e2e_data_id(id: u32) -> Option<u16> {
 /// Decodes any frame of the message set (no E2E check: see
 /// [`super::E2eReceiver`]).
 pub fn decode(frame: &CanFrame) -> Result<Decoded, CodecError> {
-    rig().decode(frame)
+    Codec::builtin().decode(frame)
 }

@@ -8,6 +8,7 @@
 //! The data ID is never sent; it binds a CRC to its message, so a frame
 //! copied onto the wrong identifier fails the check.
 
+use super::plan::{ByteOrder, Layout};
 use crc::{Crc, CRC_8_SAE_J1850};
 
 /// The CRC-8-SAE-J1850 engine: polynomial 0x1D, init 0xFF, final XOR 0xFF.
@@ -88,7 +89,7 @@ pub enum E2eCheck {
         /// Counter received.
         received: u8,
     },
-    /// Counter outside 0..=14: dropped.
+    /// Counter above the message's largest (14 for our frames): dropped.
     InvalidCounter(u8),
 }
 
@@ -124,11 +125,34 @@ impl E2eStats {
     }
 }
 
+/// Where a message's E2E fields sit: the CRC byte (none for a counter-only
+/// profile), the alive counter's bits, and the counter's largest value.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct E2eLayout {
+    /// Payload byte of the CRC; `None`: no CRC, the counter only.
+    pub crc_byte: Option<usize>,
+    /// The alive counter's bits.
+    pub counter: Layout,
+    /// Largest counter value; it wraps to 0 after it.
+    pub counter_max: u8,
+}
+
+impl E2eLayout {
+    /// Our own frames' layout: the CRC in byte 0, the counter in the low
+    /// nibble of byte 1, 0..=14.
+    pub fn builtin() -> Self {
+        // 4 bits from bit 8 of an 8-byte payload always fit.
+        let counter = Layout::new(8, 4, ByteOrder::Intel, false, 8).unwrap_or_else(|_| unreachable!());
+        Self { crc_byte: Some(0), counter, counter_max: COUNTER_MAX }
+    }
+}
+
 /// Receive side for one message: checks CRC and counter continuity.
 #[derive(Debug, Clone)]
 pub struct E2eReceiver {
     data_id: u16,
     max_delta: u8,
+    layout: E2eLayout,
     last: Option<u8>,
     any_gap: bool,
     /// Counts so far.
@@ -175,7 +199,12 @@ impl E2eReceiver {
     /// A receiver that accepts counter gaps of up to `max_delta` (1 = no
     /// frame may be lost).
     pub fn new(data_id: u16, max_delta: u8) -> Self {
-        Self { data_id, max_delta: max_delta.max(1), last: None, any_gap: false, stats: E2eStats::default() }
+        Self::with_layout(data_id, max_delta, E2eLayout::builtin())
+    }
+
+    /// A receiver for a rig's layout (its CRC byte and counter bits).
+    pub fn with_layout(data_id: u16, max_delta: u8, layout: E2eLayout) -> Self {
+        Self { data_id, max_delta: max_delta.max(1), layout, last: None, any_gap: false, stats: E2eStats::default() }
     }
 
     /// After a timeout: the next frame is accepted whatever its counter gap,
@@ -203,23 +232,32 @@ impl E2eReceiver {
     }
 
     fn classify(&mut self, payload: &[u8]) -> E2eCheck {
-        if payload.len() < 2 {
+        let l = self.layout;
+        if payload.len() < 2 || l.crc_byte.is_some_and(|b| b >= payload.len()) {
             return E2eCheck::WrongCrc { expected: 0, received: payload.first().copied().unwrap_or(0) };
         }
-        let expected = crc(self.data_id, payload);
-        if expected != payload[0] {
-            return E2eCheck::WrongCrc { expected, received: payload[0] };
+        if let Some(b) = l.crc_byte {
+            let expected = crc_except(self.data_id, payload, b);
+            if expected != payload[b] {
+                return E2eCheck::WrongCrc { expected, received: payload[b] };
+            }
         }
-        let counter = payload[1] & 0x0F;
-        if counter > COUNTER_MAX {
+        let mut padded = [0u8; 8];
+        let n = payload.len().min(8);
+        padded[..n].copy_from_slice(&payload[..n]);
+        let le = u64::from_le_bytes(padded);
+        // A counter is at most 8 bits wide (`Rig::compile` checks it).
+        let counter = l.counter.get_bits64(le, le.swap_bytes()) as u8;
+        if counter > l.counter_max {
             return E2eCheck::InvalidCounter(counter);
         }
         let Some(last) = self.last else {
             self.last = Some(counter);
             return E2eCheck::Ok;
         };
-        let modulus = COUNTER_MAX + 1;
-        let delta = (counter + modulus - last) % modulus;
+        let modulus = u16::from(l.counter_max) + 1;
+        let delta = ((u16::from(counter) + modulus - u16::from(last)) % modulus) as u8;
+        let next = ((u16::from(last) + 1) % modulus) as u8;
         match delta {
             0 => E2eCheck::Repeated,
             1 => {
@@ -241,7 +279,7 @@ impl E2eReceiver {
             }
             _ => {
                 self.last = Some(counter);
-                E2eCheck::WrongSequence { expected: (last + 1) % modulus, received: counter }
+                E2eCheck::WrongSequence { expected: next, received: counter }
             }
         }
     }

@@ -211,6 +211,13 @@ impl Rig {
 
     /// The built-in profile, or why our own DBC does not compile into it.
     pub fn try_builtin() -> Result<Rig, RigError> {
+        Self::builtin_with_cycles(&[])
+    }
+
+    /// The built-in profile with some messages' cycle times overridden
+    /// (message name, ms): our frames at a rig's rates (`compare --set
+    /// sensor-cycles`).
+    pub fn builtin_with_cycles(cycles_ms: &[(&str, u32)]) -> Result<Rig, RigError> {
         let plan = Plan::from_dbc(include_str!("../../dbc/abs_hil.dbc"), "dbc/abs_hil.dbc")?;
         let signals = SIGNALS
             .iter()
@@ -236,7 +243,8 @@ impl Rig {
                 })
             })
             .collect();
-        let mapping = Mapping { signals, e2e, cycle_ms: Vec::new(), bitrate_bps: BUILTIN_BITRATE_BPS };
+        let cycle_ms = cycles_ms.iter().map(|(m, ms)| ((*m).to_string(), *ms, 0)).collect();
+        let mapping = Mapping { signals, e2e, cycle_ms, bitrate_bps: BUILTIN_BITRATE_BPS };
         // The built-in wheel radius does not matter: our DBC carries rad/s.
         Self::compile(plan, &mapping, 0.5, "built-in".as_ref())
     }
@@ -329,6 +337,58 @@ impl Rig {
     /// E2E fields of a message.
     pub fn e2e(&self, msg: usize) -> Option<&E2ePlan> {
         self.e2e.get(msg).and_then(|e| e.as_ref())
+    }
+
+    /// The receive-side layout of a message's E2E fields, with its data ID.
+    pub fn e2e_layout(&self, msg: usize) -> Option<(u16, e2e::E2eLayout)> {
+        let e = self.e2e(msg)?;
+        let counter = self.plan.messages.get(msg)?.signals.get(e.counter)?.layout;
+        let crc_byte = e.crc.map(|_| e.crc_byte);
+        Some((e.data_id, e2e::E2eLayout { crc_byte, counter, counter_max: e.counter_max }))
+    }
+
+    /// The alive counter of a protected frame of this profile.
+    pub fn counter_of(&self, frame: &CanFrame) -> Option<u8> {
+        let mi = self.plan.index_of(frame.raw_id(), frame.is_extended())?;
+        let (_, l) = self.e2e_layout(mi)?;
+        let le = word(frame.data());
+        // A counter is at most 8 bits (`compile` checks it).
+        Some(l.counter.get_bits64(le, le.swap_bytes()) as u8)
+    }
+
+    /// A protected frame of this profile with its alive counter set to `c`
+    /// and its CRC (if any) recomputed: what a sender stuck on one counter
+    /// sends. `None` for a frame this profile does not protect.
+    pub fn with_counter(&self, frame: &CanFrame, c: u8) -> Option<CanFrame> {
+        let mi = self.plan.index_of(frame.raw_id(), frame.is_extended())?;
+        let (data_id, l) = self.e2e_layout(mi)?;
+        let data = frame.data();
+        let n = data.len().min(8);
+        let (mut le, mut be) = (word(data), word(data).swap_bytes());
+        let old = l.counter.get_bits64(le, be);
+        let (mut cl, mut cb) = (0u64, 0u64);
+        l.counter.or_bits64(&mut cl, &mut cb, old);
+        le ^= cl;
+        be ^= cb;
+        l.counter.or_bits64(&mut le, &mut be, u64::from(c.min(l.counter_max)));
+        let mut bytes =
+            if l.counter.order == crate::can::plan::ByteOrder::Intel { le.to_le_bytes() } else { be.to_be_bytes() };
+        if let Some(b) = l.crc_byte.filter(|b| *b < n) {
+            bytes[b] = e2e::crc_except(data_id, &bytes[..n], b);
+        }
+        CanFrame::new(frame.id(), &bytes[..n])
+    }
+
+    /// The message index of a group, when mapped.
+    pub fn msg_of(&self, g: Group) -> Option<usize> {
+        self.group_msg[group_index(g)]
+    }
+
+    /// Cycle time of a group's message (the profile's override or the
+    /// DBC's); `None` when the group is not mapped.
+    pub fn cycle_of(&self, g: Group) -> Option<std::time::Duration> {
+        let ms = self.cycle_ms(self.msg_of(g)?);
+        Some(std::time::Duration::from_millis(u64::from(ms.max(1))))
     }
 
     /// Cycle time of a message, ms (the profile's override or the DBC's).
@@ -425,6 +485,14 @@ impl Rig {
         let g = self.decode_group(frame, &mut v)?;
         Ok(typed(g, &v))
     }
+}
+
+/// A payload of up to 8 bytes as one little-endian word (zero-padded).
+fn word(data: &[u8]) -> u64 {
+    let mut padded = [0u8; 8];
+    let n = data.len().min(8);
+    padded[..n].copy_from_slice(&data[..n]);
+    u64::from_le_bytes(padded)
 }
 
 /// Most signals in one group (the controller status).

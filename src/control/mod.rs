@@ -231,6 +231,28 @@ impl Controller {
         &self.params
     }
 
+    /// Back to the state [`Controller::new`] gives, with the same
+    /// parameters and laws, in place: nothing allocates, so the real-time
+    /// tick may call it (a node re-arming after its inputs fell silent).
+    pub fn reset(&mut self) {
+        self.estimator = SpeedEstimator::default();
+        self.observers = Default::default();
+        self.slopes = Default::default();
+        for law in &mut self.laws {
+            law.reset();
+        }
+        self.drives = Default::default();
+        self.accel_filtered_mps2 = 0.0;
+        self.wheel_lpf_mps = Wheels::splat(None);
+        self.last_pedal = 0.0;
+        self.pedal_stale_s = 0.0;
+        self.probe = None;
+        self.unobserved_s = 0.0;
+        self.probe_left_next = false;
+        self.speed_stale_s = [0.0; 4];
+        self.held = [(0.0, 0.0); 4];
+    }
+
     /// The pedal, held for `pedal_hold_ms` while stale, then released.
     fn pedal(&mut self, inp: &ControllerInputs, dt_s: f64) -> f64 {
         let pedal = if inp.chassis_ok {

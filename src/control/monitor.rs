@@ -18,16 +18,22 @@ use crate::plausibility as pl;
 use crate::wheel::{Wheel, Wheels};
 
 /// Cycles of model history a current reading is compared with (the round
-/// trip duty frame, coil, current frame; bus latency and jitter included).
+/// trip duty frame, coil, current frame; bus latency and jitter included),
+/// for currents every cycle. Slower current frames add their own cycle.
 pub const WINDOW: usize = 8;
+
+/// Longest history: currents every 56 ms at most are monitored in full.
+const MAX_WINDOW: usize = 64;
 
 /// The coil-current monitor.
 #[derive(Debug, Clone, Copy)]
 pub struct CoilMonitor {
     model_a: [f64; 4],
-    window: [[f64; WINDOW]; 4],
+    window: [[f64; MAX_WINDOW]; 4],
     /// Per wheel: the duty's steady current over the window.
-    targets: [[f64; WINDOW]; 4],
+    targets: [[f64; MAX_WINDOW]; 4],
+    /// Cycles of history in use.
+    len: usize,
     at: usize,
     hits: [u8; 4],
     last: [[f64; 2]; 4],
@@ -43,12 +49,13 @@ pub struct CoilMonitor {
 
 impl CoilMonitor {
     /// A monitor for coils of full current `full_a` and time constant `tau_s`
-    /// on a `dt_s` cycle.
-    pub fn new(full_a: f64, tau_s: f64, dt_s: f64) -> Self {
+    /// on a `dt_s` cycle, with current frames every `current_cycles` cycles.
+    pub fn new(full_a: f64, tau_s: f64, dt_s: f64, current_cycles: usize) -> Self {
         Self {
             model_a: [0.0; 4],
-            window: [[0.0; WINDOW]; 4],
-            targets: [[0.0; WINDOW]; 4],
+            window: [[0.0; MAX_WINDOW]; 4],
+            targets: [[0.0; MAX_WINDOW]; 4],
+            len: (WINDOW + current_cycles.saturating_sub(1)).min(MAX_WINDOW),
             at: 0,
             hits: [0; 4],
             last: [[f64::NAN; 2]; 4],
@@ -78,14 +85,14 @@ impl CoilMonitor {
         if !self.seeded && input == Input::Missing {
             return None;
         }
-        self.at = (self.at + 1) % WINDOW;
+        self.at = (self.at + 1) % self.len;
         let mut newly = None;
         for (i, w) in Wheel::ALL.into_iter().enumerate() {
             let target = duty_sent[w].clamp(0.0, 1.0) * self.full_a;
             self.model_a[i] = if self.seeded { target + (self.model_a[i] - target) * self.decay } else { current[w] };
             if !self.seeded {
-                self.window[i] = [current[w]; WINDOW];
-                self.targets[i] = [current[w]; WINDOW];
+                self.window[i] = [current[w]; MAX_WINDOW];
+                self.targets[i] = [current[w]; MAX_WINDOW];
             }
             self.window[i][self.at] = self.model_a[i];
             self.targets[i][self.at] = target;
@@ -123,7 +130,7 @@ impl CoilMonitor {
     /// always lies between where it was and where the duty drives it, so a
     /// node that runs late, its model behind the plant, stays inside).
     fn envelope(&self, i: usize) -> (f64, f64) {
-        let all = self.window[i].iter().chain(&self.targets[i]).copied();
+        let all = self.window[i][..self.len].iter().chain(&self.targets[i][..self.len]).copied();
         all.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)))
     }
 

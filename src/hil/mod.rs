@@ -80,8 +80,8 @@ pub fn stop_on_signals() -> Arc<AtomicBool> {
 
 /// Opens a SocketCAN endpoint for a DBC node: its receive filter is what
 /// the DBC says the node consumes.
-pub fn open_for(iface: &str, node: &'static str) -> Result<SocketCanBus, RunError> {
-    Ok(SocketCanBus::open(iface, &crate::can::receive_ids(node))?)
+pub fn open_for(iface: &str, rig: &crate::can::rig::Rig, node: &'static str) -> Result<SocketCanBus, RunError> {
+    Ok(SocketCanBus::open(iface, &crate::node::receive_ids(rig, node))?)
 }
 
 /// How a node runs: where (for the summary) and on what loop.

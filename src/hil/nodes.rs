@@ -59,6 +59,8 @@ pub struct ControllerSnapshot {
     pub abs_active: Wheels<bool>,
     /// Per wheel: the channel fault latched for the run.
     pub latched: Wheels<Option<Detection>>,
+    /// Re-arms so far (`node::REARM_AFTER`).
+    pub rearms: u64,
     /// Frames rejected so far.
     pub rejected: u64,
     /// Sensor timeouts so far (speeds, currents, chassis).
@@ -115,6 +117,7 @@ impl RtNode for ControllerRt {
             est_speed_mps: n.last.est_speed_mps,
             abs_active: n.last.abs_active,
             latched: n.latched(),
+            rearms: n.rearms,
             rejected: n.stats.rejected(),
             sensor_timeouts: n.sensor_timeouts,
             socket,
@@ -139,6 +142,15 @@ impl Snapshot for ControllerSnapshot {
     fn log_changes(&self, prev: &Self) {
         if self.state != prev.state {
             tracing::info!(state = ?self.state, "controller state");
+            if prev.state == NodeState::Idle && self.rearms > 0 {
+                tracing::info!("sensors back: armed again after a stop ended");
+            }
+            if self.state == NodeState::Idle {
+                tracing::warn!(
+                    "no sensor frames for {:?}: the stop is over; Idle, re-armed, until fresh frames (docs/hil.md)",
+                    crate::node::REARM_AFTER
+                );
+            }
         }
         for (i, what) in ["wheel speeds", "ECB currents", "pedal/accelerometer"].iter().enumerate() {
             if self.sensor_timeouts[i] > prev.sensor_timeouts[i] {
@@ -155,7 +167,7 @@ impl Snapshot for ControllerSnapshot {
                 tracing::warn!("wheel {}: {} latched for the run: {reaction} (docs/scenarios.md)", w.name(), d.name());
             }
         }
-        if prev.faults.any() && !self.faults.any() {
+        if prev.faults.any() && !self.faults.any() && self.state != NodeState::Idle {
             tracing::info!("sensors back: degraded mode left");
         }
         log_link(&self.socket, &prev.socket);

@@ -8,6 +8,7 @@
 //! the command line, the files and the progress bar.
 
 pub mod compare;
+pub mod cycles;
 pub mod faults;
 pub mod sweep;
 pub mod table;
@@ -233,6 +234,9 @@ pub enum LeagueError {
     /// Standard output.
     #[error(transparent)]
     Output(#[from] OutputError),
+    /// A profile of `--set sensor-cycles`.
+    #[error(transparent)]
+    Rig(#[from] crate::can::rig::RigError),
 }
 
 impl LeagueError {
@@ -246,6 +250,7 @@ impl LeagueError {
             Self::Write { .. } => 1,
             Self::Plot(e) => e.exit_code(),
             Self::Output(e) => e.exit_code(),
+            Self::Rig(e) => e.exit_code(),
         }
     }
 }
@@ -288,6 +293,9 @@ fn compare_command(args: &CompareArgs) -> Result<(), LeagueError> {
     if args.merge.is_empty() && args.cases.scenarios.is_empty() && args.cases.set == SetName::Faults {
         return fault_matrix(args);
     }
+    if args.merge.is_empty() && args.cases.scenarios.is_empty() && args.cases.set == SetName::SensorCycles {
+        return sensor_cycles(args);
+    }
     let (result, plots) = if args.merge.is_empty() {
         let (base, cases) = (args.cases.base()?, args.cases.cases()?);
         let plan = Plan { base: &base, cases: &cases, controllers: &args.controllers.0, seed: args.cases.seed };
@@ -315,6 +323,16 @@ fn fault_matrix(args: &CompareArgs) -> Result<(), LeagueError> {
     let text = faults::table(&args.cases.base()?, args.cases.seed);
     if let Some(doc) = &args.update_doc {
         table::update_doc(doc, faults::COMMAND, &text)?;
+    }
+    Ok(output::print(&text)?)
+}
+
+/// `compare --set sensor-cycles`: what slower wheel-speed frames cost, with
+/// the base configuration's controller.
+fn sensor_cycles(args: &CompareArgs) -> Result<(), LeagueError> {
+    let text = cycles::table(&args.cases.base()?, args.cases.seed)?;
+    if let Some(doc) = &args.update_doc {
+        table::update_doc(doc, cycles::COMMAND, &text)?;
     }
     Ok(output::print(&text)?)
 }

@@ -59,6 +59,16 @@ pub enum SuiteError {
         /// Why.
         source: std::io::Error,
     },
+    /// A case over SocketCAN could not run (`--iface`).
+    #[error("{iface}: case \"{case}\": {problem}")]
+    Run {
+        /// The interface.
+        iface: String,
+        /// The case.
+        case: String,
+        /// What went wrong.
+        problem: String,
+    },
     /// The plots of a failed case.
     #[error(transparent)]
     Plot(#[from] crate::plot::PlotError),
@@ -73,7 +83,7 @@ impl SuiteError {
         match self {
             Self::Input(_) | Self::Invalid { .. } => 2,
             Self::Output(e) => e.exit_code(),
-            Self::Failed { .. } | Self::Write { .. } | Self::Plot(_) => 1,
+            Self::Failed { .. } | Self::Write { .. } | Self::Plot(_) | Self::Run { .. } => 1,
         }
     }
 }
@@ -108,6 +118,7 @@ struct File {
 #[serde(deny_unknown_fields)]
 struct Defaults {
     controller: Option<ControllerKind>,
+    rig: Option<PathBuf>,
     repetitions: Option<i64>,
     #[serde(default)]
     criteria: Criteria,
@@ -120,9 +131,22 @@ struct CaseEntry {
     scenario: String,
     speed_kph: Option<f64>,
     controller: Option<ControllerKind>,
+    rig: Option<PathBuf>,
     repetitions: Option<i64>,
     #[serde(default)]
     criteria: Criteria,
+}
+
+/// A case's rig profile: the file (relative to the suite) and the key that
+/// named it, for errors.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RigChoice {
+    /// The profile file.
+    pub path: PathBuf,
+    /// `case[N].rig` or `defaults.rig`.
+    pub key: String,
+    /// Its line in the suite.
+    pub line: usize,
 }
 
 /// One case of a suite, resolved.
@@ -130,10 +154,16 @@ struct CaseEntry {
 pub struct SuiteCase {
     /// Its name in the verdicts.
     pub name: String,
+    /// Whether the suite named it (else the name says the scenario and the
+    /// controller).
+    pub named: bool,
     /// The stop.
     pub case: Case,
     /// The slip law.
     pub controller: ControllerKind,
+    /// The rig profile both nodes speak (`None`: the built-in one, or the
+    /// command line's `--rig`).
+    pub rig: Option<RigChoice>,
     /// Runs (seeds `seed`, `seed + 1`, ...).
     pub repetitions: u32,
     /// What it must meet (the suite's defaults, then the case's own).
@@ -210,10 +240,18 @@ impl Suite {
             let case = resolve(&e.scenario, e.speed_kph, dir).map_err(|p| bad(format!("{key}.scenario"), p))?;
             let controller = e.controller.or(file.defaults.controller).unwrap_or_default();
             let name = e.name.clone().unwrap_or_else(|| format!("{} ({})", case.name, controller.name()));
+            let rig = match (&e.rig, &file.defaults.rig) {
+                (Some(p), _) => Some((p, format!("{key}.rig"))),
+                (None, Some(p)) => Some((p, "defaults.rig".to_string())),
+                (None, None) => None,
+            }
+            .map(|(p, k)| RigChoice { path: dir.join(p), line: line(&k), key: k });
             cases.push(SuiteCase {
                 name,
+                named: e.name.is_some(),
                 case,
                 controller,
+                rig,
                 repetitions: reps(e.repetitions, format!("{key}.repetitions"))?.unwrap_or(default_reps),
                 criteria: merge(file.defaults.criteria, e.criteria),
             });
@@ -323,12 +361,22 @@ pub fn failures(c: &Criteria, row: &Row, seed: u64) -> Vec<Failure> {
 /// Runs one case's repetitions: the verdict, and the worst repetition's
 /// run (for the plots of a failed case).
 pub fn run_one(sc: &SuiteCase, base: &crate::config::Config, seed: u64) -> (Verdict, crate::sim::SimRun) {
+    run_one_with(sc, seed, &mut |s| run_case(base, &sc.case, sc.controller, s))
+}
+
+/// [`run_one`] with each repetition run by `run` (given its seed): in
+/// process, or the plant over SocketCAN against an external controller.
+pub fn run_one_with(
+    sc: &SuiteCase,
+    seed: u64,
+    run: &mut dyn FnMut(u64) -> (crate::sim::SimRun, crate::report::Report),
+) -> (Verdict, crate::sim::SimRun) {
     let started = std::time::Instant::now();
     let mut worst: Option<(Row, crate::sim::SimRun)> = None;
     let mut fails = Vec::new();
     for k in 0..u64::from(sc.repetitions) {
         let s = seed.wrapping_add(k);
-        let (run, report) = run_case(base, &sc.case, sc.controller, s);
+        let (run, report) = run(s);
         let row = Row::of(&sc.case, &run, &report);
         fails.extend(failures(&sc.criteria, &row, s));
         if worst.as_ref().is_none_or(|(w, _)| row.ratio > w.ratio) {
@@ -338,13 +386,13 @@ pub fn run_one(sc: &SuiteCase, base: &crate::config::Config, seed: u64) -> (Verd
     // `repetitions` is at least 1 (checked at load), so `worst` is set; the
     // fallback runs the case once more rather than fail.
     let (row, run) = worst.unwrap_or_else(|| {
-        let (run, report) = run_case(base, &sc.case, sc.controller, seed);
+        let (run, report) = run(seed);
         (Row::of(&sc.case, &run, &report), run)
     });
     let verdict = Verdict {
         name: sc.name.clone(),
         scenario: sc.case.name.clone(),
-        controller: sc.controller.name().to_string(),
+        controller: row.controller.clone(),
         passed: fails.is_empty(),
         failures: fails,
         row,
