@@ -76,6 +76,26 @@ fn smc_keeps_wheels_unlocked_across_mu_jumps_and_split_mu() {
 }
 
 #[test]
+fn a_high_to_low_jump_at_50_kmh_is_released_before_the_wheel_locks() {
+    // Dry asphalt to snow: the friction estimate believes the drop as soon
+    // as the slip runs past the boundary layer (it locked 0.116 s with the
+    // 25 ms fall filter alone). Dry asphalt to ice still locks (0.16 s
+    // against 0.31 s before; issue 7, open): it is held to half its old
+    // lock time.
+    let lock = |case: &str, kind| {
+        let case = abs_hil::matrix::find(case).unwrap();
+        let (_, r) = abs_hil::league::compare::run_case(&Config::default(), &case, kind, 1);
+        r.score.lock_time_s.0.into_iter().fold(0.0_f64, f64::max)
+    };
+    for kind in [ControllerKind::Smc, ControllerKind::SmcAdaptive] {
+        let snow = lock("jump-dry-asphalt-to-snow-50", kind);
+        assert!(snow <= 0.1, "{kind:?}: snow jump lock {snow}");
+        let ice = lock("jump-dry-asphalt-to-ice-50", kind);
+        assert!(ice <= 0.2, "{kind:?}: ice jump lock {ice}");
+    }
+}
+
+#[test]
 fn a_millisecond_of_bus_latency_does_not_break_the_loop() {
     let r = stop("wet-jennite", ControllerKind::Smc, SimOptions { seed: 1, bus_latency_ms: 1 });
     assert!(r.score.lock_time_s.0.iter().all(|t| *t <= 0.1), "{:?}", r.score.lock_time_s);

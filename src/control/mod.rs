@@ -194,6 +194,19 @@ struct Forces {
 /// observation fast both ways (see [`Track::Fast`]).
 const FAST_TRACK_BELOW: f64 = 1.0;
 
+/// A wheel in ABS mode whose slip is more than this many boundary layers
+/// `phi` above the target is running into lock (slip 0.4 by default: past
+/// the friction peak of every built-in surface but dry cobblestone's, at
+/// 0.4 itself), and its friction estimate falls at once to what the torque
+/// balance observes (see [`Track::Release`]). One layer (0.3) gave about
+/// the same locks but cost `smc-adaptive` 1.3 % on the wet-jennite/dry
+/// asphalt washboard at 50 km/h (it then stopped longer than no ABS).
+/// Only with a fresh wheel speed and above
+/// [`laws::smc::LEAD_FULL_SPEED_MPS`]: below it the tone wheel's edges are
+/// 10 ms or more apart and one late edge reads as a deep slip (the lead
+/// fades there for the same reason).
+const RUNAWAY_LAYERS: f64 = 2.0;
+
 /// Time constant of the wheel-speed filter in front of the speed estimator.
 const WHEEL_LPF_TAU_S: f64 = 0.008;
 
@@ -298,6 +311,11 @@ impl Controller {
                 Track::Hold
             } else if !self.laws[i].active() || out.slip[w] < FAST_TRACK_BELOW * p.abs.target_slip {
                 Track::Fast
+            } else if inp.speed_ok[w]
+                && out.est_speed_mps > laws::smc::LEAD_FULL_SPEED_MPS
+                && out.slip[w] > p.abs.target_slip + RUNAWAY_LAYERS * p.abs.phi
+            {
+                Track::Release
             } else {
                 Track::Slow
             };

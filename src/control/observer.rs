@@ -21,6 +21,14 @@ pub enum Track {
     Fast,
     /// Kept (a wheel released for a speed probe).
     Hold,
+    /// Falls at once to the delay-matched observation
+    /// ([`FrictionObserver::matched_mu`]) whenever that is lower, rises as
+    /// in [`Track::Slow`]: a wheel running into lock, its slip far past the
+    /// boundary layer. There the SAT term is saturated and worth only
+    /// `eta Iw V / R` (about 180 N m at 35 km/h), so the equivalent torque
+    /// `R mu Fz` is all that can release the wheel, and an estimate that
+    /// still remembers the surface before a drop holds the brake on.
+    Release,
 }
 
 /// Estimates a wheel's friction coefficient from its torque balance,
@@ -110,6 +118,13 @@ impl FrictionObserver {
         let mu = (brake_torque_nm + inertia_kgm2 * self.omega_dot_f) / (normal_load_n.max(1.0) * radius_m);
         let mu = mu.clamp(0.0, 2.0);
         self.observed = mu;
+        if track == Track::Release && self.matched_mu < self.mu {
+            // The matched observation, not `mu`: that one pairs the present
+            // brake torque with a wheel acceleration 16 ms old, and while
+            // the coil current falls it reads the friction near zero.
+            self.mu = self.matched_mu;
+            return self.mu;
+        }
         let tau = if mu < self.mu || track == Track::Fast { MU_TAU_FALL_S } else { MU_TAU_S };
         self.mu += dt_s / (tau + dt_s) * (mu - self.mu);
         self.mu
@@ -189,6 +204,35 @@ mod tests {
         }
         let expect = (1000.0 - inertia * 10.0) / (fz * r);
         assert!((o.mu - expect).abs() < 1e-3, "{} vs {expect}", o.mu);
+    }
+
+    #[test]
+    fn a_wheel_running_into_lock_believes_a_drop_at_once() {
+        // 1500 N m on a tire that now carries 0.05 x 4800 N: the wheel
+        // decelerates at about 560 rad/s^2. After 15 ms the slow track still
+        // remembers most of the old friction; the release track has the
+        // torque balance's (delay-matched) reading.
+        let (inertia, fz, r) = (2.5, 4800.0, 0.385);
+        let run = |track| {
+            let mut o = FrictionObserver::default();
+            let mut w = 25.0;
+            for _ in 0..300 {
+                w -= 10.0 * 1e-3;
+                o.step(w, 0.85 * fz * r, inertia, fz, r, Track::Fast, 1e-3);
+            }
+            let before = o.mu;
+            for _ in 0..15 {
+                w -= (1500.0 - 0.05 * fz * r) / inertia * 1e-3;
+                o.step(w, 1500.0, inertia, fz, r, track, 1e-3);
+            }
+            (before, o.mu, o.matched_mu)
+        };
+        let (before, slow, _) = run(Track::Slow);
+        let (_, release, matched) = run(Track::Release);
+        assert!(before > 0.8, "{before}");
+        assert!(slow > 0.6, "the slow track lags: {slow}");
+        assert_eq!(release, matched);
+        assert!(release < slow - 0.2, "{release} vs {slow}");
     }
 
     #[test]
