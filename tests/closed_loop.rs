@@ -96,6 +96,23 @@ fn a_high_to_low_jump_at_50_kmh_is_released_before_the_wheel_locks() {
 }
 
 #[test]
+fn after_a_low_to_high_jump_at_50_kmh_abs_stops_no_longer_than_no_abs() {
+    // Ice to dry asphalt: the friction estimate believes the rise as soon
+    // as the spinning-up wheel shows it (1.0265 of the ideal against no
+    // ABS's 1.0207 when it climbed with the 25 ms filter alone).
+    let ratio = |kind| {
+        let case = abs_hil::matrix::find("jump-ice-to-dry-asphalt-50").unwrap();
+        let (_, r) = abs_hil::league::compare::run_case(&Config::default(), &case, kind, 1);
+        r.score.stopping_distance_ratio
+    };
+    let none = ratio(ControllerKind::None);
+    for kind in [ControllerKind::Smc, ControllerKind::SmcAdaptive] {
+        let abs = ratio(kind);
+        assert!(abs <= none * 1.005, "{kind:?}: {abs} against no ABS {none}");
+    }
+}
+
+#[test]
 fn a_millisecond_of_bus_latency_does_not_break_the_loop() {
     let r = stop("wet-jennite", ControllerKind::Smc, SimOptions { seed: 1, bus_latency_ms: 1 });
     assert!(r.score.lock_time_s.0.iter().all(|t| *t <= 0.1), "{:?}", r.score.lock_time_s);

@@ -207,6 +207,17 @@ const FAST_TRACK_BELOW: f64 = 1.0;
 /// fades there for the same reason).
 const RUNAWAY_LAYERS: f64 = 2.0;
 
+/// A wheel in ABS mode whose slip is more than this many boundary layers
+/// below the target (slip 0.05 by default: deep in the linear range of
+/// every surface but snow and ice, whose peaks are near it) follows a large
+/// rise of the observed friction at once (see [`Track::Apply`]). Only with
+/// a valid current: on the open loop's reference the observation follows
+/// the command and would ratchet it up (with the raw observation and
+/// without this condition, the stuck-current fault on snow locked 1.5 s).
+/// One layer (0.1) fixed the same claims at seed 1 but failed new ones at
+/// seeds 2 and 3 (docs/models.md section 3.3).
+const APPLY_LAYERS: f64 = 1.5;
+
 /// Time constant of the wheel-speed filter in front of the speed estimator.
 const WHEEL_LPF_TAU_S: f64 = 0.008;
 
@@ -309,6 +320,12 @@ impl Controller {
             let tb = p.actuator.torque_map.torque_nm(inp.wheel_speed_radps[w], current_a);
             let track = if out.probe == Some(w) {
                 Track::Hold
+            } else if self.laws[i].active()
+                && inp.speed_ok[w]
+                && inp.current_ok[w]
+                && out.slip[w] < p.abs.target_slip - APPLY_LAYERS * p.abs.phi
+            {
+                Track::Apply
             } else if !self.laws[i].active() || out.slip[w] < FAST_TRACK_BELOW * p.abs.target_slip {
                 Track::Fast
             } else if inp.speed_ok[w]

@@ -29,7 +29,20 @@ pub enum Track {
     /// `R mu Fz` is all that can release the wheel, and an estimate that
     /// still remembers the surface before a drop holds the brake on.
     Release,
+    /// Rises at once to the delay-matched observation when that is more
+    /// than [`APPLY_RISE`] above the estimate, otherwise as in
+    /// [`Track::Fast`]: a wheel far below its target slip, where the SAT
+    /// term is saturated the other way and the brake can only be applied
+    /// as fast as the estimate climbs (a low-to-high jump).
+    Apply,
 }
+
+/// How far the delay-matched observation must be above the estimate before
+/// [`Track::Apply`] takes it at once: well above the observation's noise
+/// (a few hundredths) and the overshoot of a spin-up, which the delay
+/// matching removes. 0.1 fixed the same claims of the league; 0.3 missed
+/// the ice-to-dry asphalt jump of `smc-adaptive`.
+pub const APPLY_RISE: f64 = 0.2;
 
 /// Estimates a wheel's friction coefficient from its torque balance,
 /// mu = (Tb + Iw dw/dt) / (Fz R), with Tb from the actuator's torque map at
@@ -125,7 +138,14 @@ impl FrictionObserver {
             self.mu = self.matched_mu;
             return self.mu;
         }
-        let tau = if mu < self.mu || track == Track::Fast { MU_TAU_FALL_S } else { MU_TAU_S };
+        if track == Track::Apply && self.matched_mu > self.mu + APPLY_RISE {
+            // The matched observation, for the reason of the release
+            // track: the raw one pairs the present torque with an older
+            // wheel acceleration, and a wheel spinning up reads high.
+            self.mu = self.matched_mu;
+            return self.mu;
+        }
+        let tau = if mu < self.mu || matches!(track, Track::Fast | Track::Apply) { MU_TAU_FALL_S } else { MU_TAU_S };
         self.mu += dt_s / (tau + dt_s) * (mu - self.mu);
         self.mu
     }
@@ -233,6 +253,37 @@ mod tests {
         assert!(slow > 0.6, "the slow track lags: {slow}");
         assert_eq!(release, matched);
         assert!(release < slow - 0.2, "{release} vs {slow}");
+    }
+
+    #[test]
+    fn a_wheel_far_below_its_target_believes_a_large_rise_at_once() {
+        // Braked at 200 N m on ice, then the tire carries 0.8 of the load:
+        // the wheel spins up. The apply track takes the delay-matched
+        // friction once it is 0.2 above the estimate; the fast one lags.
+        let (inertia, fz, r) = (2.8, 7000.0, 0.385);
+        let run = |track| {
+            let mut o = FrictionObserver::default();
+            let mut w = 30.0;
+            for _ in 0..300 {
+                w -= (200.0 - 0.05 * fz * r) / inertia * 1e-3;
+                o.step(w, 200.0, inertia, fz, r, Track::Fast, 1e-3);
+            }
+            for _ in 0..20 {
+                w += (0.8 * fz * r - 200.0) / inertia * 1e-3;
+                o.step(w, 200.0, inertia, fz, r, track, 1e-3);
+            }
+            (o.mu, o.matched_mu)
+        };
+        let (fast, _) = run(Track::Fast);
+        let (apply, matched) = run(Track::Apply);
+        assert!(matched - apply <= APPLY_RISE, "{apply} vs {matched}");
+        assert!(apply > fast + 0.1, "{apply} vs {fast}");
+        // A small difference is left to the filter.
+        let mut o = FrictionObserver::default();
+        for k in 0..300 {
+            o.step(30.0 - f64::from(k) * 0.01, 500.0, inertia, fz, r, Track::Apply, 1e-3);
+        }
+        assert!((o.mu - o.matched_mu).abs() < APPLY_RISE);
     }
 
     #[test]
