@@ -233,7 +233,9 @@ impl E2eReceiver {
 
     fn classify(&mut self, payload: &[u8]) -> E2eCheck {
         let l = self.layout;
-        if payload.len() < 2 || l.crc_byte.is_some_and(|b| b >= payload.len()) {
+        // A CRC and a counter take two bytes at least; a counter alone one.
+        let shortest = if l.crc_byte.is_some() { 2 } else { 1 };
+        if payload.len() < shortest || l.crc_byte.is_some_and(|b| b >= payload.len()) {
             return E2eCheck::WrongCrc { expected: 0, received: payload.first().copied().unwrap_or(0) };
         }
         if let Some(b) = l.crc_byte {
@@ -335,6 +337,32 @@ mod tests {
             E2eStats { accepted: 4, lost: 1, crc_errors: 2, repeated: 1, sequence_errors: 1, implausible: 0 }
         );
         assert_eq!(rx.stats.rejected(), 4);
+    }
+
+    #[test]
+    fn a_rig_layout_checks_its_own_crc_byte_and_counter_bits() {
+        // CRC in the last of 8 bytes, an 8-bit Motorola counter in byte 2.
+        let counter = Layout::new(23, 8, ByteOrder::Motorola, false, 8).unwrap();
+        let l = E2eLayout { crc_byte: Some(7), counter, counter_max: 255 };
+        let frame = |c: u8| {
+            let mut p = [0x11, 0x22, c, 0, 0, 0, 0, 0];
+            p[7] = crc_except(0x1A0, &p, 7);
+            p
+        };
+        let mut rx = E2eReceiver::with_layout(0x1A0, 2, l);
+        assert_eq!(rx.check(&frame(254)), E2eCheck::Ok);
+        assert_eq!(rx.check(&frame(255)), E2eCheck::Ok);
+        assert_eq!(rx.check(&frame(0)), E2eCheck::Ok, "wraps after 255");
+        assert_eq!(rx.check(&frame(0)), E2eCheck::Repeated);
+        let mut bad = frame(1);
+        bad[0] ^= 1;
+        assert!(matches!(rx.check(&bad), E2eCheck::WrongCrc { .. }));
+        // A counter alone, no CRC: a one-byte payload is enough.
+        let nibble = Layout::new(0, 4, ByteOrder::Intel, false, 1).unwrap();
+        let mut rx = E2eReceiver::with_layout(0, 1, E2eLayout { crc_byte: None, counter: nibble, counter_max: 15 });
+        assert_eq!(rx.check(&[15]), E2eCheck::Ok);
+        assert_eq!(rx.check(&[0]), E2eCheck::Ok);
+        assert_eq!(rx.check(&[2]), E2eCheck::WrongSequence { expected: 1, received: 2 });
     }
 
     #[test]
