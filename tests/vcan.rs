@@ -466,6 +466,7 @@ fn the_controller_survives_the_interface_going_down_and_up() {
     let sc = long_stop();
     let (mut ctrl, plant) = start_controller_then_plant(&["--json"], &sc);
     let ip = |state: &str| assert!(Command::new("ip").args(["link", "set", IFACE, state]).status().unwrap().success());
+    let _up = LinkUpOnDrop;
     ip("down");
     ctrl.wait_for("link down", |l| l.contains("CAN link down"));
     ip("up");
@@ -741,6 +742,17 @@ fn set_link(state: &str) {
     assert!(Command::new("ip").args(["link", "set", IFACE, state]).status().unwrap().success());
 }
 
+/// Sets the link up again when a test that took it down ends, passed or
+/// failed: a test that panics with vcan0 down must not fail every test
+/// after it.
+struct LinkUpOnDrop;
+
+impl Drop for LinkUpOnDrop {
+    fn drop(&mut self) {
+        let _ = Command::new("ip").args(["link", "set", IFACE, "up"]).status();
+    }
+}
+
 type OnVcan<N> = Driven<N, SocketCanBus>;
 
 /// Both nodes on their own sockets on vcan0, as their processes open them;
@@ -778,6 +790,7 @@ fn link_recovery_over_vcan_allocates_nothing() {
     // on the down interface (that succeeds), then finds the link down.
     let (mut plant, mut ctrl) = on_vcan(true);
     run(&mut plant, &mut ctrl, 0..WARM_UP, |_| {});
+    let _up = LinkUpOnDrop;
     set_link("down");
     let ticks = |from: u64| from..from + TICKS / 2;
     let (down, ()) = allocations(|| run(&mut plant, &mut ctrl, ticks(WARM_UP), |_| {}));
@@ -801,6 +814,7 @@ fn after_a_link_flap_frames_flow_again_within_50_ticks() {
     let (mut plant, mut ctrl) = on_vcan(false);
     run(&mut plant, &mut ctrl, 0..WARM_UP, |_| {});
     assert!(!ctrl.node.node.faults.any(), "{:?}", ctrl.node.node.faults);
+    let _up = LinkUpOnDrop;
     set_link("down");
     // Down long enough for both nodes to have seen it, and for the backoff
     // to have grown: a few failed reopens each.
@@ -810,7 +824,11 @@ fn after_a_link_flap_frames_flow_again_within_50_ticks() {
         k += 1;
         assert!(k < WARM_UP + 10_000_000, "the nodes never saw the link down");
     }
-    assert!(ctrl.node.node.faults.any(), "sensors stale while the link is down");
+    // Sensors stale while the link is down: degraded, or, once no input
+    // has come for a second of ticks (these run unpaced, far faster than
+    // 1 ms each), re-armed and waiting in Idle (node::REARM_AFTER).
+    let idle = ctrl.node.node.state() == abs_hil::can::codec::NodeState::Idle;
+    assert!(ctrl.node.node.faults.any() || (idle && ctrl.node.node.rearms > 0), "sensors stale while the link is down");
     let (p_rx, c_rx) = (plant.bus.stats.rx, ctrl.bus.stats.rx);
     set_link("up");
     let up_at = k;
