@@ -150,7 +150,8 @@ pub struct CasePlots {
     pub speed: Vec<Curve>,
 }
 
-fn worst(w: &Wheels<f64>) -> f64 {
+/// The worst wheel's value (the largest).
+pub(crate) fn worst(w: &Wheels<f64>) -> f64 {
     w.iter().copied().fold(0.0, f64::max)
 }
 

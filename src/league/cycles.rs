@@ -9,8 +9,8 @@
 
 use crate::can::rig::{Rig, RigError};
 use crate::config::{Config, RigRef};
+use crate::league::compare::worst;
 use crate::matrix::{self, Case};
-
 use crate::report::Report;
 use crate::sim::{self, SimOptions};
 use rayon::prelude::*;
@@ -50,22 +50,18 @@ pub struct CycleRow {
     pub case: String,
     /// Wheel-speed cycle time, ms.
     pub cycle_ms: u32,
-    /// Stopping distance, and the ratio to the ideal stop.
+    /// Stopping distance.
     pub distance_m: f64,
     /// Ratio to the ideal stop.
     pub ratio: f64,
     /// Whether the vehicle stopped.
     pub stopped: bool,
-    /// Longest lock and longest release of any wheel.
+    /// Longest lock of any wheel.
     pub lock_s: f64,
     /// Longest release of any wheel.
     pub longest_release_s: f64,
     /// Largest slip of any wheel above 15 km/h.
     pub max_slip: f64,
-}
-
-fn max4(w: &crate::wheel::Wheels<f64>) -> f64 {
-    w.0.iter().copied().fold(0.0, f64::max)
 }
 
 /// Runs every case at every cycle time on `base` (in parallel).
@@ -88,9 +84,9 @@ pub fn rows(base: &Config, seed: u64) -> Result<Vec<CycleRow>, RigError> {
                 distance_m: s.stopping_distance_m,
                 ratio: s.stopping_distance_ratio,
                 stopped: s.stopped,
-                lock_s: max4(&s.lock_time_s),
-                longest_release_s: max4(&s.longest_release_s),
-                max_slip: max4(&s.max_slip),
+                lock_s: worst(&s.lock_time_s),
+                longest_release_s: worst(&s.longest_release_s),
+                max_slip: worst(&s.max_slip),
             }
         })
         .collect())
