@@ -24,6 +24,7 @@
 #   VCAN_RUN_KERNEL   kernel image to boot (default: newest /boot/vmlinuz-* with vcan)
 #   VCAN_RUN_PVH      1 (default): boot the cached uncompressed vmlinux (faster)
 #   VCAN_TXQUEUELEN   txqueuelen of the vcan interfaces (default 1000)
+#   VCAN_MTU          MTU of the vcan interfaces: 72 (default, CAN FD and classic) or 16
 # Inside the guest VCAN_RUN_IN_GUEST=1 is set (e.g. to relax timing checks).
 # Exit status: CMD's; 124 guest timed out; 125 vcan-run itself failed or the
 # guest died without reporting a status; 2 usage. See docs/vcan.md.
@@ -255,11 +256,14 @@ boot_kernel=$(boot_image)
 # ---- per-run files: config (read by the guest's busybox sh), the command ----
 txq=${VCAN_TXQUEUELEN:-1000}
 case $txq in ''|*[!0-9]*) die "VCAN_TXQUEUELEN must be a number" ;; esac
+mtu=${VCAN_MTU:-72}
+case $mtu in 16|72) ;; *) die "VCAN_MTU must be 16 (classic CAN) or 72 (CAN FD)" ;; esac
 hn=$(hostname 2>/dev/null || cat /etc/hostname 2>/dev/null)
 hn=${hn//[!A-Za-z0-9.-]/}
 {
   echo "ifaces='$ifaces'"
   echo "txqueuelen=$txq"
+  echo "mtu=$mtu"
   echo "host_epoch=$(date +%s)"
   echo "host_name='$hn'"
 } >"$work/config"

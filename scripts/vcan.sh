@@ -3,7 +3,10 @@
 #
 # Idempotent: an existing, already-up vcan interface is fine.
 # Loads the vcan module with modprobe when it can. Sets txqueuelen 1000
-# (the vcan default of 10 frames gives ENOBUFS on 1 kHz bursts).
+# (the vcan default of 10 frames gives ENOBUFS on 1 kHz bursts) and MTU 72,
+# so that the interface carries CAN FD frames as well as classic ones
+# (VCAN_MTU=16 keeps it classic; vcan takes a new MTU only while down, so
+# an existing interface that is up keeps its MTU, with a warning).
 #
 # Exit codes:
 #   0  IFACE exists, is a vcan interface and is up
@@ -18,6 +21,7 @@ set -u
 prog=vcan.sh
 iface=${1:-vcan0}
 txqlen=${VCAN_TXQUEUELEN:-1000}
+mtu=${VCAN_MTU:-72}
 
 die() { local rc=$1; shift; echo "$prog: $*" >&2; exit "$rc"; }
 
@@ -26,6 +30,7 @@ case $iface in
   ''|-*|*/*|*' '*) die 2 "usage: $prog [IFACE]  (bad interface name '$iface')" ;;
 esac
 [ "$#" -le 1 ] || die 2 "usage: $prog [IFACE]"
+case $mtu in 16|72) ;; *) die 2 "VCAN_MTU must be 16 (classic CAN) or 72 (CAN FD), not '$mtu'" ;; esac
 command -v ip >/dev/null 2>&1 || die 5 "'ip' not found (install iproute2)"
 
 is_root() { [ "$(id -u)" = 0 ]; }
@@ -42,12 +47,25 @@ set_txqlen() {
   fi
 }
 
+set_mtu() {
+  local cur
+  cur=$(cat "/sys/class/net/$iface/mtu" 2>/dev/null || echo 0)
+  [ "$cur" = "$mtu" ] && return 0
+  if ip link show dev "$iface" | head -n1 | grep -q '[<,]UP[,>]'; then
+    echo "$prog: warning: $iface is up with MTU $cur; CAN FD needs 72 (ip link set $iface down; ip link set $iface mtu 72)" >&2
+    return 0
+  fi
+  ip link set dev "$iface" mtu "$mtu" 2>/dev/null ||
+    echo "$prog: warning: could not set MTU $mtu on $iface (is $cur)" >&2
+}
+
 if ip link show dev "$iface" >/dev/null 2>&1; then
   # Exists already: must be vcan, make sure it is up.
   if ! ip -details link show dev "$iface" 2>/dev/null | grep -qw vcan; then
     die 5 "$iface exists but is not a vcan interface"
   fi
   set_txqlen
+  set_mtu
   if ! ip link show dev "$iface" | head -n1 | grep -q '[<,]UP[,>]'; then
     ip link set up dev "$iface" 2>/dev/null ||
       die 3 "$iface exists but cannot be set up (needs root / CAP_NET_ADMIN)"
@@ -79,5 +97,6 @@ if ! err=$(ip link add dev "$iface" type vcan 2>&1); then
 fi
 
 set_txqlen
+set_mtu
 ip link set up dev "$iface" 2>/dev/null || die 3 "cannot set $iface up (needs root / CAP_NET_ADMIN)"
 exit 0

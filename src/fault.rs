@@ -414,10 +414,24 @@ impl FaultInjector {
             if let FaultKind::Babbling { frames_per_ms } = self.faults[i].kind {
                 if self.faults[i].active(t_s) {
                     for _ in 0..frames_per_ms.min(4) {
-                        let data: [u8; 8] = self.rng.gen();
+                        // Random bytes framed as the rig frames its wheel
+                        // speeds (classic or CAN FD, the same length).
                         let id = self.sensor_ids[0].unwrap_or(can::messages::WheelSpeeds::MESSAGE_ID);
-                        let n = self.rig.message_of(Group::WheelSpeeds).map_or(8, |m| m.size.min(8));
-                        if let Some(f) = CanFrame::from_parts(id, &data[..n]) {
+                        let m = self.rig.message_of(Group::WheelSpeeds);
+                        let n = m.map_or(8, |m| m.size.min(can::frame::MAX_DATA));
+                        let mut data = [0u8; can::frame::MAX_DATA];
+                        // Eight bytes drawn as one (the random stream of a
+                        // classic rig), the rest of an FD payload after.
+                        let first: [u8; 8] = self.rng.gen();
+                        data[..8].copy_from_slice(&first);
+                        if n > 8 {
+                            self.rng.fill(&mut data[8..n]);
+                        }
+                        let f = match m {
+                            Some(m) if m.fd => CanFrame::fd(id, &data[..n], m.brs),
+                            _ => CanFrame::from_parts(id, &data[..n]),
+                        };
+                        if let Some(f) = f {
                             out.push(f);
                         }
                     }
@@ -503,16 +517,22 @@ impl FaultInjector {
     }
 }
 
-/// `f` with bit `bit` of its payload flipped.
+/// `f` with bit `bit` of its payload flipped (classic or CAN FD).
 fn flip(f: &CanFrame, bit: usize) -> CanFrame {
     let id = embedded_can::Frame::id(f);
-    let mut data = [0u8; 8];
+    let mut data = [0u8; can::frame::MAX_DATA];
     let d = embedded_can::Frame::data(f);
+    // A frame's payload is at most MAX_DATA bytes.
     data[..d.len()].copy_from_slice(d);
-    if let Some(b) = data.get_mut(bit / 8) {
+    if let Some(b) = data[..d.len()].get_mut(bit / 8) {
         *b ^= 1 << (bit % 8);
     }
-    CanFrame::from_parts(id, &data[..d.len()]).unwrap_or(*f)
+    let flipped = if f.is_fd() {
+        CanFrame::fd(id, &data[..d.len()], f.is_brs())
+    } else {
+        CanFrame::from_parts(id, &data[..d.len()])
+    };
+    flipped.unwrap_or(*f)
 }
 
 /// The frames the plant node sends in one tick after injection (fixed

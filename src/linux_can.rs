@@ -2,8 +2,10 @@
 //! anywhere the socketcan crate does, and only opening a socket fails on a
 //! kernel without CAN).
 //!
-//! - non-blocking raw socket, per-node receive filters, kernel receive
-//!   timestamps (`SO_TIMESTAMP`);
+//! - non-blocking raw socket with CAN FD enabled (`CAN_RAW_FD_FRAMES`: it
+//!   carries classic and FD frames alike), per-node receive filters, kernel
+//!   receive timestamps (`SO_TIMESTAMP`); [`require_fd`] checks that an
+//!   interface can carry FD frames at all;
 //! - error frames decoded (by class) and counted, never passed to the node;
 //! - `ENOBUFS`/`EAGAIN` on write (txqueuelen full): retried a bounded number
 //!   of times without sleeping, then the frame is dropped and counted;
@@ -19,8 +21,7 @@ use crate::bus::{CanBus, Received};
 use crate::can::CanFrame;
 use crate::linux_can_link::LinkEvents;
 use crate::stats::SocketStats;
-use embedded_can::Frame as _;
-use socketcan::{CanAddr, CanSocket, Socket, SocketOptions};
+use socketcan::{CanAddr, CanAnyFrame, CanDataFrame, CanFdFrame, CanFdSocket, EmbeddedFrame, Socket, SocketOptions};
 use std::io;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -50,6 +51,19 @@ pub enum SocketCanError {
     /// The link is down; the frame was dropped (counted).
     #[error("CAN link is down; frame dropped")]
     Down,
+    /// The rig's DBC has CAN FD frames, and the interface carries classic
+    /// frames only.
+    #[error(
+        "CAN interface '{iface}' carries classic frames only (MTU {mtu}), and the rig profile has CAN FD frames: \
+         it needs MTU 72 (vcan: `ip link set {iface} mtu 72`, which scripts/vcan.sh does; a real controller: \
+         `ip link set {iface} type can bitrate B dbitrate D fd on`)"
+    )]
+    NoFd {
+        /// The interface.
+        iface: String,
+        /// Its MTU (16 for classic CAN).
+        mtu: u32,
+    },
 }
 
 /// Writes retried this many times after ENOBUFS before the frame is dropped.
@@ -67,7 +81,7 @@ pub struct SocketCanBus {
     iface: String,
     /// The receive filter, ready for `setsockopt` ([`filter_bytes`]).
     filter: Vec<u8>,
-    sock: Option<CanSocket>,
+    sock: Option<CanFdSocket>,
     /// Reopen attempts so far (each one a `socket`, `bind` and options).
     attempts: u64,
     backoff_min: Duration,
@@ -116,8 +130,8 @@ fn filter_bytes(ids: &[u32]) -> Vec<u8> {
 /// another index), on the stack, so neither this nor any of its errors
 /// allocates (each is an OS error code). A failed option says which
 /// (`Some`); a failed `socket` or `bind`, `None`.
-fn open_socket(iface: &str, filter: &[u8]) -> Result<CanSocket, (Option<&'static str>, io::Error)> {
-    let sock = CanAddr::from_iface(iface).and_then(|a| CanSocket::open_addr(&a)).map_err(|e| (None, e))?;
+fn open_socket(iface: &str, filter: &[u8]) -> Result<CanFdSocket, (Option<&'static str>, io::Error)> {
+    let sock = CanAddr::from_iface(iface).and_then(|a| CanFdSocket::open_addr(&a)).map_err(|e| (None, e))?;
     let opt = |what, r: io::Result<()>| r.map_err(|e| (Some(what), e));
     opt("non-blocking mode", sock.set_nonblocking(true))?;
     opt("receive filter", sock.set_socket_option_bytes(libc::SOL_CAN_RAW, libc::CAN_RAW_FILTER, filter))?;
@@ -244,9 +258,39 @@ impl SocketCanBus {
     }
 }
 
-fn to_socketcan(frame: &CanFrame) -> Option<socketcan::CanFrame> {
-    socketcan::CanFrame::new(frame.id(), frame.data())
+fn to_socketcan(frame: &CanFrame) -> Option<CanAnyFrame> {
+    if frame.is_fd() {
+        let mut fd = CanFdFrame::new(frame.id(), frame.data())?;
+        fd.set_brs(frame.is_brs());
+        Some(CanAnyFrame::Fd(fd))
+    } else {
+        CanDataFrame::new(frame.id(), frame.data()).map(CanAnyFrame::Normal)
+    }
 }
+
+/// The MTU of `iface` from sysfs, when it can be read: 16 for an interface
+/// of classic CAN, 72 for one that carries CAN FD.
+pub fn mtu(iface: &str) -> Option<u32> {
+    // An interface name has no '/' (the kernel refuses one): this stays
+    // inside /sys/class/net.
+    if iface.contains('/') || iface.is_empty() {
+        return None;
+    }
+    std::fs::read_to_string(format!("/sys/class/net/{iface}/mtu")).ok()?.trim().parse().ok()
+}
+
+/// `Ok` when `iface` can carry CAN FD frames (MTU 72), or when its MTU
+/// cannot be read (then the first FD write fails and is counted);
+/// [`SocketCanError::NoFd`] when it carries classic frames only.
+pub fn require_fd(iface: &str) -> Result<(), SocketCanError> {
+    match mtu(iface) {
+        Some(m) if m < CANFD_MTU => Err(SocketCanError::NoFd { iface: iface.into(), mtu: m }),
+        _ => Ok(()),
+    }
+}
+
+/// `sizeof(struct canfd_frame)`: the MTU of a CAN FD interface.
+pub const CANFD_MTU: u32 = 72;
 
 impl CanBus for SocketCanBus {
     type Error = SocketCanError;
@@ -297,15 +341,19 @@ impl CanBus for SocketCanBus {
         loop {
             let Some(sock) = self.sock.as_ref() else { return Ok(None) };
             match sock.read_frame_with_timestamp() {
-                Ok((socketcan::CanFrame::Data(f), ts)) => {
+                Ok((any @ (CanAnyFrame::Normal(_) | CanAnyFrame::Fd(_)), ts)) => {
                     self.stats.rx += 1;
                     self.note_worked();
-                    let Some(frame) = CanFrame::from_parts(f.id(), f.data()) else { continue };
+                    let frame = match &any {
+                        CanAnyFrame::Fd(f) => CanFrame::fd(f.id(), f.data(), f.is_brs()),
+                        _ => CanFrame::from_parts(any.id(), any.data()),
+                    };
+                    let Some(frame) = frame else { continue };
                     let timestamp = ts.duration_since(UNIX_EPOCH).unwrap_or_default();
                     return Ok(Some(Received { frame, timestamp }));
                 }
-                Ok((socketcan::CanFrame::Error(e), _)) => self.count_error(e.error_bits()),
-                Ok((socketcan::CanFrame::Remote(_), _)) => {}
+                Ok((CanAnyFrame::Error(e), _)) => self.count_error(e.error_bits()),
+                Ok((CanAnyFrame::Remote(_), _)) => {}
                 Err(e) if e.kind() == io::ErrorKind::WouldBlock => return Ok(None),
                 Err(e) if link_gone(&e) => {
                     self.mark_down();

@@ -14,9 +14,16 @@ use std::process::Command;
 
 const EXAMPLE: &str = "docs/examples/rig/brake_ecu.toml";
 const EXAMPLE_DBC: &str = "docs/examples/rig/brake_ecu.dbc";
+/// The example rig on CAN FD: frames of 16 and 64 bytes.
+const FD_EXAMPLE: &str = "docs/examples/rig/brake_ecu_fd.toml";
+const FD_EXAMPLE_DBC: &str = "docs/examples/rig/brake_ecu_fd.dbc";
 
 fn example_plan() -> Plan {
     Plan::from_dbc(&std::fs::read_to_string(EXAMPLE_DBC).unwrap(), EXAMPLE_DBC).unwrap()
+}
+
+fn fd_plan() -> Plan {
+    Plan::from_dbc(&std::fs::read_to_string(FD_EXAMPLE_DBC).unwrap(), FD_EXAMPLE_DBC).unwrap()
 }
 
 /// A raw value of a signal inside its DBC range, from a random u64.
@@ -28,14 +35,14 @@ fn raw_in_range(sc: &abs_hil::can::Scaling, r: u64) -> i64 {
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(256))]
 
-    /// Every signal of every message of the example DBC (Motorola and Intel,
-    /// signed, a 29-bit identifier, a multiplexed message, a float) holds
-    /// any in-range value through encode and decode, and writing one signal
-    /// never disturbs another.
+    /// Every signal of every message of the example DBCs (Motorola and
+    /// Intel, signed, a 29-bit identifier, a multiplexed message, a float,
+    /// CAN FD payloads of 16 and 64 bytes) holds any in-range value through
+    /// encode and decode, and writing one signal never disturbs another.
     #[test]
     fn every_example_signal_round_trips(seeds in proptest::collection::vec(any::<u64>(), 16), fill in any::<u8>()) {
-        let plan = example_plan();
-        for msg in &plan.messages {
+        let (plan, fd) = (example_plan(), fd_plan());
+        for msg in plan.messages.iter().chain(&fd.messages) {
             let muxes: Vec<Option<u64>> = match msg.multiplexor {
                 None => vec![None],
                 Some(_) => {
@@ -156,6 +163,104 @@ fn the_example_profile_converts_units_and_protects_its_frames() {
     assert_eq!(rig.cycle_ms(rig.plan.message("WHL_SPD").unwrap().0), 10, "the DBC's GenMsgCycleTime");
 }
 
+#[test]
+fn the_fd_example_packs_past_byte_8_and_protects_64_byte_frames() {
+    use abs_hil::can::e2e::{crc_except, E2eCheck, E2eReceiver};
+    use abs_hil::rig::Sig;
+    let rig = profile::load(Path::new(FD_EXAMPLE), 0.385).unwrap();
+    assert!(rig.uses_fd());
+    let omega = 100.0 / 3.6 / 0.385;
+    let mut v = Values::default();
+    v.set_wheels(Sig::WheelSpeedFl, [omega, omega * 0.5, omega * 0.25, 0.0]);
+    v.set_wheels(Sig::EcbCurrentFl, [12.345, 0.0, 1.0, 40.0]);
+    v.set_wheels(Sig::DutyFl, [0.5, 0.25, 1.0, 0.0]);
+    let mut tx = E2eSender::default();
+    let mut rx_tx = E2eSender::default();
+    let ws = rig.encode(Group::WheelSpeeds, &v, Some(&mut tx)).unwrap();
+    // 16 bytes, CAN FD with the bit-rate switch; WS_FL Intel at 0.01 km/h.
+    assert_eq!((ws.raw_id(), ws.data().len(), ws.is_fd(), ws.is_brs()), (0x1B0, 16, true, true));
+    assert_eq!(u16::from_le_bytes([ws.data()[0], ws.data()[1]]), 10_000);
+    // The CRC in byte 15 covers the data ID and the 15 other bytes; the
+    // counter sits in byte 13.
+    assert_eq!(ws.data()[15], crc_except(0x01B0, ws.data(), 15));
+    let (mi, _) = rig.plan.message("WHL_SPD_FD").unwrap();
+    let (data_id, layout) = rig.e2e_layout(mi).unwrap();
+    let mut rx = E2eReceiver::with_layout(data_id, 1, layout);
+    assert_eq!(rx.check(ws.data()), E2eCheck::Ok);
+    let next = rig.encode(Group::WheelSpeeds, &v, Some(&mut tx)).unwrap();
+    assert_eq!((rig.counter_of(&ws), rig.counter_of(&next)), (Some(0), Some(1)));
+    assert_eq!(rx.check(next.data()), E2eCheck::Ok, "the next counter");
+    let mut bad = next.data().to_vec();
+    bad[10] ^= 0x40;
+    assert!(matches!(rx.check(&bad), E2eCheck::WrongCrc { .. }), "a flipped bit past byte 8");
+    // A stuck sender's copy keeps its FD framing and a valid CRC.
+    let stuck = rig.with_counter(&next, 7).unwrap();
+    assert_eq!((stuck.is_fd(), stuck.is_brs(), rig.counter_of(&stuck)), (true, true, Some(7)));
+    assert_eq!(stuck.data()[15], crc_except(0x01B0, stuck.data(), 15));
+    // Currents: FD without the bit-rate switch, big-endian mA.
+    let cur = rig.encode(Group::EcbCurrents, &v, Some(&mut rx_tx)).unwrap();
+    assert_eq!((cur.data().len(), cur.is_fd(), cur.is_brs()), (16, true, false));
+    assert_eq!(u16::from_be_bytes([cur.data()[0], cur.data()[1]]), 12_345);
+    // Duty: a 64-byte frame on a 29-bit identifier, CRC in the last byte.
+    let duty = rig.encode(Group::Duty, &v, Some(&mut tx)).unwrap();
+    assert_eq!((duty.raw_id(), duty.is_extended(), duty.data().len()), (0x18FF_1040, true, 64));
+    assert_eq!(u16::from_le_bytes([duty.data()[2], duty.data()[3]]), 2_500, "25 % at 0.01 % per bit");
+    assert_eq!(duty.data()[63], crc_except(0x0BEF, duty.data(), 63));
+    for (f, sig, want) in
+        [(&ws, Sig::WheelSpeedFr, omega * 0.5), (&cur, Sig::EcbCurrentRr, 40.0), (&duty, Sig::DutyRl, 1.0)]
+    {
+        let mut back = Values::default();
+        rig.decode_values(f, &mut back).unwrap();
+        assert!((back.get(sig) - want).abs() < 2e-3 * want.max(1.0), "{sig:?}: {} for {want}", back.get(sig));
+    }
+    // A classic frame of the right identifier but 8 bytes is refused.
+    let short = abs_hil::can::CanFrame::from_parts(ws.id(), &ws.data()[..8]).unwrap();
+    assert!(rig.decode_values(&short, &mut Values::default()).is_err());
+}
+
+#[test]
+fn the_fd_example_stops_in_process_as_well_as_the_classic_one() {
+    let (classic, fd) = (config_on(EXAMPLE), config_on(FD_EXAMPLE));
+    for name in ["wet-jennite", "snow", "split-mu", "high-to-low"] {
+        let sc = Scenario::load(name).unwrap();
+        let (builtin, _) = report(&Config::default(), &sc, 3);
+        let (r, frames) = report(&fd, &sc, 3);
+        let (c, _) = report(&classic, &sc, 3);
+        let s = &r.score;
+        assert!(s.stopped, "{name}: not stopped");
+        let lock = s.lock_time_s.0.iter().copied().fold(0.0, f64::max);
+        assert!(lock <= 0.1, "{name}: a wheel locked {lock} s on the FD rig");
+        // 1 ms wheel speeds at 0.01 km/h, 5 ms currents, 10 ms pedal.
+        let ratio = s.stopping_distance_ratio;
+        let (ours, cl) = (builtin.score.stopping_distance_ratio, c.score.stopping_distance_ratio);
+        assert!(ratio < ours * 1.03 && ratio < cl * 1.03, "{name}: FD {ratio}, built in {ours}, classic rig {cl}");
+        // The FD messages go as FD frames, the classic one as classic.
+        let fd_of = |id: u32| frames.iter().filter(|f| f.id == id).all(|f| f.fd);
+        assert!(fd_of(0x1B0) && fd_of(0x1B2) && fd_of(0x18FF_1040), "{name}");
+        assert!(frames.iter().filter(|f| f.id == 0x2C0).all(|f| !f.fd), "{name}");
+        assert!(frames.iter().any(|f| f.len() == 64), "{name}: no 64-byte duty frame");
+    }
+}
+
+#[test]
+fn rig_check_counts_can_fd_frames_at_both_bit_rates() {
+    use abs_hil::rig::cmd::worst_case_fd_bits;
+    // Standard identifier: 17 arbitration bits + 4 stuff + 13 of tail; 16
+    // data bytes: 133 + 33 stuff + 27 (CRC-17 field); 64: 517 + 129 + 32.
+    assert_eq!(worst_case_fd_bits(16, false), (34, 193));
+    assert_eq!(worst_case_fd_bits(64, true), (57, 678));
+    let out = Command::new(env!("CARGO_BIN_EXE_abs-hil")).args(["rig", "check", FD_EXAMPLE]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.contains("| 0x1B0 | WHL_SPD_FD | 16 | 1 | plant | WheelSpeeds |"), "{text}");
+    assert!(text.contains("| 34 + 193 (FD, BRS) |") && text.contains("| 34 + 193 (FD) |"), "{text}");
+    // Per ms at 1 Mbit/s nominal, 5 Mbit/s data: duty 57 + 678/5, speeds
+    // 34 + 193/5, currents (no BRS) 227 / 5, chassis 95 / 10, status 75 / 50.
+    let us_per_ms = 57.0 + 135.6 + 34.0 + 38.6 + 45.4 + 9.5 + 1.5;
+    let want = format!("worst-case bus load at 1000 kbit/s, CAN FD data phase 5000 kbit/s: {:.1} %", us_per_ms / 10.0);
+    assert!(text.contains(&want), "{want}\n{text}");
+}
+
 /// Runs `abs-hil rig check` on a profile written next to a copy of the
 /// example DBC; returns the exit code and stderr.
 fn check(profile_text: &str) -> (i32, String) {
@@ -201,6 +306,11 @@ fn every_class_of_bad_profile_exits_2_naming_the_file_and_key() {
         (example_with("data_id = 0x0BEE", "data_id = 70000"), "e2e.ECB_CMD.data_id", "outside 0 to 65535"),
         (example_with("dbc = \"brake_ecu.dbc\"", "dbc = \"missing.dbc\""), "dbc", "missing.dbc"),
         (example_with("bitrate_bps = 500000", "bitrate_bps = 1"), "bitrate_bps", "outside"),
+        (
+            example_with("bitrate_bps = 500000", "bitrate_bps = 500000\ndata_bitrate_bps = 250000"),
+            "data_bitrate_bps",
+            "below the nominal",
+        ),
         // The wheel speeds split over two messages.
         (
             example_with(
@@ -277,7 +387,7 @@ fn docs_can_md_lists_the_signals_a_profile_maps() {
     assert!(doc.contains(profile::keys_markdown().trim()), "docs/can.md is stale: paste `abs-hil rig signals` into it");
 }
 
-/// Writes encoding vectors of the example DBC for
+/// Writes encoding vectors of the example DBCs (classic and CAN FD) for
 /// `tests/interop/rig_cantools.py` (run by tests/interop/run_rig.sh), which
 /// checks them against cantools byte for byte: for each message (and each
 /// multiplexor value), random in-range raw values of every signal, their
@@ -287,7 +397,14 @@ fn docs_can_md_lists_the_signals_a_profile_maps() {
 fn interop_write_rig_vectors() {
     let Some(dir) = std::env::var_os("ABS_HIL_INTEROP_DIR").map(std::path::PathBuf::from) else { return };
     std::fs::create_dir_all(&dir).unwrap();
-    let plan = example_plan();
+    for (plan, stem) in [(example_plan(), "brake_ecu"), (fd_plan(), "brake_ecu_fd")] {
+        let out = rig_vectors(&plan);
+        assert!(out.len() >= 1000, "{stem}: {} vectors", out.len());
+        std::fs::write(dir.join(format!("{stem}_vectors.json")), serde_json::to_string(&out).unwrap()).unwrap();
+    }
+}
+
+fn rig_vectors(plan: &Plan) -> Vec<serde_json::Value> {
     let mut state = 0x2545_F491_4F6C_DD1Du64;
     let mut next = || {
         // xorshift64*: reproducible vectors without a dependency.
@@ -326,8 +443,7 @@ fn interop_write_rig_vectors() {
             }
         }
     }
-    assert!(out.len() > 1000);
-    std::fs::write(dir.join("rig_vectors.json"), serde_json::to_string(&out).unwrap()).unwrap();
+    out
 }
 
 // ---- The nodes on a rig profile (in process) ----

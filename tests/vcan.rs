@@ -139,50 +139,94 @@ fn bench_completes_a_wet_jennite_stop_over_vcan() {
 /// order, units, cycle times and E2E.
 const RIG: &str = "docs/examples/rig/brake_ecu.toml";
 const RIG_DBC: &str = "docs/examples/rig/brake_ecu.dbc";
+/// Its CAN FD generation: FD frames of 16 and 64 bytes, with and without
+/// the bit-rate switch, beside classic ones.
+const RIG_FD: &str = "docs/examples/rig/brake_ecu_fd.toml";
+const RIG_FD_DBC: &str = "docs/examples/rig/brake_ecu_fd.dbc";
 
-#[test]
-fn bench_on_the_example_rig_profile_stops_as_in_process_and_speaks_only_its_dbc() {
+/// Runs `bench --rig` over vcan0 under candump: it must stop without a
+/// lock, within 2 % of the ratio `sim --rig` gives in process, put nothing
+/// on the bus that the rig's DBC does not have, and each message as the DBC
+/// frames it (classic, or CAN FD with its bit-rate switch). Returns the
+/// identifiers seen with their (FD, BRS) flags.
+fn bench_on_rig(rig: &str, dbc: &str) -> std::collections::BTreeMap<(u32, bool), (bool, bool)> {
     require_vcan();
     let file = shm("rig-candump.log");
     let mut out = None;
     with_candump(&file, || {
-        let args = ["bench", "--rig", RIG, "--iface", IFACE, "--scenario", "wet-jennite", "--json"];
+        let args = ["bench", "--rig", rig, "--iface", IFACE, "--scenario", "wet-jennite", "--json"];
         out = Some(Command::new(BIN).args(args).output().unwrap());
     });
     let out = out.unwrap();
-    assert!(out.status.success(), "bench --rig failed: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "bench --rig {rig} failed: {}", String::from_utf8_lossy(&out.stderr));
     let r = json(&out);
     assert_eq!(r["stopped"], true, "{r}");
     for (w, t) in wheels(&r, "lock_time_s").iter().enumerate() {
-        assert!(*t <= 0.1, "wheel {w} locked {t} s on the example rig over vcan");
+        assert!(*t <= 0.1, "wheel {w} locked {t} s on {rig} over vcan");
     }
-    let sim = Command::new(BIN).args(["sim", "--rig", RIG, "--scenario", "wet-jennite", "--json"]).output().unwrap();
+    let sim = Command::new(BIN).args(["sim", "--rig", rig, "--scenario", "wet-jennite", "--json"]).output().unwrap();
     assert!(sim.status.success(), "{}", String::from_utf8_lossy(&sim.stderr));
     let (bench_ratio, sim_ratio) =
         (r["stopping_distance_ratio"].as_f64().unwrap(), json(&sim)["stopping_distance_ratio"].as_f64().unwrap());
     assert!(
         (bench_ratio / sim_ratio - 1.0).abs() <= 0.02,
-        "ratio over vcan {bench_ratio}, in process {sim_ratio}: more than 2 % apart"
+        "{rig}: ratio over vcan {bench_ratio}, in process {sim_ratio}: more than 2 % apart"
     );
-    // Every frame on the bus is one of the example DBC's messages (the
-    // marker frame with_candump sends aside), and each node's are there.
-    let plan = abs_hil::can::plan::Plan::from_dbc(&std::fs::read_to_string(RIG_DBC).unwrap(), RIG_DBC).unwrap();
-    let ids: Vec<(u32, bool)> = plan.messages.iter().map(|m| (m.id, m.extended)).collect();
+    // Every frame on the bus is one of the DBC's messages (the marker frame
+    // with_candump sends aside), framed as the DBC says.
+    let plan = abs_hil::can::plan::Plan::from_dbc(&std::fs::read_to_string(dbc).unwrap(), dbc).unwrap();
     let text = std::fs::read_to_string(&file).unwrap();
     let _ = std::fs::remove_file(&file);
-    let mut seen = std::collections::BTreeSet::new();
+    let mut seen = std::collections::BTreeMap::new();
     for line in text.lines() {
         let Ok(Some(l)) = abs_hil::log::candump::parse_line(line.as_bytes()) else { continue };
         let f = l.frame;
         if is_marker(&f) {
             continue;
         }
-        assert!(ids.contains(&(f.id, f.extended)), "0x{:X} on the bus is not in {RIG_DBC}: {line}", f.id);
-        seen.insert((f.id, f.extended));
+        let m = plan.messages.iter().find(|m| (m.id, m.extended) == (f.id, f.extended));
+        let m = m.unwrap_or_else(|| panic!("0x{:X} on the bus is not in {dbc}: {line}", f.id));
+        assert_eq!((f.fd, f.brs, f.len()), (m.fd, m.brs, m.size), "{} framed unlike {dbc}: {line}", m.name);
+        seen.insert((f.id, f.extended), (f.fd, f.brs));
     }
+    seen
+}
+
+#[test]
+fn bench_on_the_example_rig_profile_stops_as_in_process_and_speaks_only_its_dbc() {
+    let seen = bench_on_rig(RIG, RIG_DBC);
     for needed in [(0x18FF_1020, true), (0x1A0, false), (0x1A2, false), (0x2C0, false)] {
-        assert!(seen.contains(&needed), "no 0x{:X} in the capture: {seen:?}", needed.0);
+        assert!(seen.contains_key(&needed), "no 0x{:X} in the capture: {seen:?}", needed.0);
     }
+}
+
+#[test]
+fn bench_on_a_can_fd_rig_stops_as_in_process_with_fd_frames_on_the_bus() {
+    let seen = bench_on_rig(RIG_FD, RIG_FD_DBC);
+    // Both nodes' FD frames: wheel speeds (16 bytes, BRS) and currents (16,
+    // no BRS) from the plant, the 64-byte duty command from the controller;
+    // the classic chassis frame beside them.
+    let want = [((0x1B0, false), (true, true)), ((0x1B2, false), (true, false)), ((0x18FF_1040, true), (true, true))];
+    for (id, flags) in want {
+        assert_eq!(seen.get(&id), Some(&flags), "0x{:X} in the capture: {seen:?}", id.0);
+    }
+    assert_eq!(seen.get(&(0x2C0, false)), Some(&(false, false)), "{seen:?}");
+}
+
+#[test]
+fn a_can_fd_rig_on_a_classic_interface_is_refused_with_exit_2() {
+    require_vcan();
+    // A second vcan interface left at the classic MTU of 16.
+    let iface = "vcanc0";
+    let _ = Command::new("ip").args(["link", "del", iface]).stderr(Stdio::null()).status();
+    let made = Command::new("ip").args(["link", "add", "dev", iface, "type", "vcan"]).status().unwrap();
+    assert!(made.success(), "cannot create {iface}");
+    assert!(Command::new("ip").args(["link", "set", iface, "mtu", "16", "up"]).status().unwrap().success());
+    let out = Command::new(BIN).args(["controller", "--rig", RIG_FD, "--iface", iface]).output().unwrap();
+    let _ = Command::new("ip").args(["link", "del", iface]).status();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains(iface) && err.contains("MTU 16") && err.contains("mtu 72"), "{err}");
 }
 
 #[test]

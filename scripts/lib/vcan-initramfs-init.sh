@@ -10,13 +10,14 @@
 #     (tmpfs; the host's /run is left alone) and cgroup2; /tmp stays the
 #     host's /tmp, so files written there are visible on the host;
 #  3. create and raise the vcan interfaces (txqueuelen 1000: vcan's default
-#     of 10 frames gives ENOBUFS on 1 kHz bursts) and lo;
+#     of 10 frames gives ENOBUFS on 1 kHz bursts; MTU 72, so that they
+#     carry CAN FD frames too) and lo;
 #  4. run the run's cmd.sh with the host's own bash in a chroot on /mnt,
 #     with an empty environment (cmd.sh sets cwd, environment, exec's CMD),
 #     stdin /dev/null, stdout/stderr into files in the work dir;
 #  5. write CMD's exit status to <work>/status, sync, power off.
 # The work dir comes from the kernel command line (vcanrun.dir=/tmp/...);
-# <work>/config holds ifaces=, txqueuelen=, host_epoch=, host_name=.
+# <work>/config holds ifaces=, txqueuelen=, mtu=, host_epoch=, host_name=.
 # Messages go to the serial console (console.log in the work dir).
 bb=/bin/busybox
 $bb mkdir -p /proc /sys /dev /mnt
@@ -56,7 +57,7 @@ done
 R=/mnt
 W=$R$dir
 [ -f "$W/config" ] || { say "$dir/config not found on the shared root"; off; }
-ifaces=vcan0 txqueuelen=1000 host_epoch='' host_name=''
+ifaces=vcan0 txqueuelen=1000 mtu=72 host_epoch='' host_name=''
 # shellcheck disable=SC1091
 . "$W/config"
 
@@ -87,6 +88,8 @@ for i in $ifaces; do
       { say "cannot create $i"; ok=0; continue; }
   fi
   echo "$txqueuelen" > "/mnt/sys/class/net/$i/tx_queue_len" || say "cannot set txqueuelen of $i"
+  # 72: CAN FD frames as well as classic ones (vcan takes it only while down).
+  echo "$mtu" > "/mnt/sys/class/net/$i/mtu" || say "cannot set MTU $mtu of $i"
   $bb ip link set dev "$i" up || { say "cannot set $i up"; ok=0; }
 done
 [ "$ok" = 1 ] || off

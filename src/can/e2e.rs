@@ -244,12 +244,16 @@ impl E2eReceiver {
                 return E2eCheck::WrongCrc { expected, received: payload[b] };
             }
         }
-        let mut padded = [0u8; 8];
-        let n = payload.len().min(8);
-        padded[..n].copy_from_slice(&payload[..n]);
-        let le = u64::from_le_bytes(padded);
         // A counter is at most 8 bits wide (`Rig::compile` checks it).
-        let counter = l.counter.get_bits64(le, le.swap_bytes()) as u8;
+        let counter = if payload.len() > 8 {
+            // A CAN FD payload: through the counter's 16-byte window.
+            l.counter.get_bits(payload) as u8
+        } else {
+            let mut padded = [0u8; 8];
+            padded[..payload.len()].copy_from_slice(payload);
+            let le = u64::from_le_bytes(padded);
+            l.counter.get_bits64(le, le.swap_bytes()) as u8
+        };
         if counter > l.counter_max {
             return E2eCheck::InvalidCounter(counter);
         }

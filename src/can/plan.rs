@@ -18,10 +18,9 @@ use super::Scaling;
 use can_dbc::{Dbc, MessageId, MultiplexIndicator, NumericValue, SignalExtendedValueType, ValueType};
 
 /// Largest payload of a frame, CAN FD.
-pub const MAX_PAYLOAD: usize = 64;
+pub const MAX_PAYLOAD: usize = super::frame::MAX_DATA;
 
-/// Payload lengths a CAN FD frame can have (classic CAN: 0 to 8).
-pub const FD_LENGTHS: [usize; 16] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64];
+pub use super::frame::FD_LENGTHS;
 
 /// A DBC that cannot be compiled into a plan.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -314,6 +313,9 @@ pub struct MessagePlan {
     pub size: usize,
     /// A CAN FD frame (`VFrameFormat` says so, or the payload is above 8 bytes).
     pub fd: bool,
+    /// A CAN FD frame sent with the bit-rate switch: unless the DBC's
+    /// `CANFD_BRS` attribute is 0 for it (Vector's default is 1).
+    pub brs: bool,
     /// `GenMsgCycleTime` in milliseconds, when the DBC gives one above zero.
     pub cycle_ms: Option<u32>,
     /// Sending node, when named.
@@ -434,6 +436,7 @@ fn compile_message(dbc: &Dbc, m: &can_dbc::Message, text: &str, source_name: &st
         || matches!(dbc.message_attribute(m.id, "VFrameFormat"),
             Some(can_dbc::AttributeValue::String(s)) if s.contains("FD"))
         || attribute_int(dbc, m.id, "VFrameFormat").is_some_and(|v| v >= 14);
+    let brs = fd && attribute_int(dbc, m.id, "CANFD_BRS") != Some(0);
     let cycle_ms = attribute_int(dbc, m.id, "GenMsgCycleTime").and_then(|v| u32::try_from(v).ok()).filter(|v| *v > 0);
     let mut signals = Vec::with_capacity(m.signals.len());
     let mut multiplexor = None;
@@ -474,6 +477,7 @@ fn compile_message(dbc: &Dbc, m: &can_dbc::Message, text: &str, source_name: &st
         extended,
         size,
         fd,
+        brs,
         cycle_ms,
         transmitter: m.transmitter.clone(),
         signals,

@@ -19,7 +19,7 @@ use crate::can::codec::{
     WheelTorquesMsg,
 };
 use crate::can::e2e::{self, E2eSender};
-use crate::can::plan::{MessagePlan, Plan, SignalPlan};
+use crate::can::plan::{MessagePlan, Plan, SignalPlan, MAX_PAYLOAD};
 use crate::can::{CanFrame, CodecError};
 use crate::wheel::Wheels;
 use embedded_can::{ExtendedId, Frame, Id, StandardId};
@@ -104,6 +104,9 @@ pub struct Rig {
     pub plan: Plan,
     /// Bit rate of the bus, for bus-load figures.
     pub bitrate_bps: u32,
+    /// Bit rate of the CAN FD data phase (frames with the bit-rate switch),
+    /// for bus-load figures.
+    pub data_bitrate_bps: u32,
     routes: [Option<Route>; N_SIGNALS],
     group_msg: [Option<usize>; Group::ALL.len()],
     fields: [Vec<Field>; Group::ALL.len()],
@@ -159,6 +162,8 @@ pub struct Mapping {
     pub cycle_ms: Vec<(String, u32, usize)>,
     /// Bus bit rate.
     pub bitrate_bps: u32,
+    /// CAN FD data-phase bit rate.
+    pub data_bitrate_bps: u32,
 }
 
 /// One `[signals]` entry.
@@ -244,7 +249,8 @@ impl Rig {
             })
             .collect();
         let cycle_ms = cycles_ms.iter().map(|(m, ms)| ((*m).to_string(), *ms, 0)).collect();
-        let mapping = Mapping { signals, e2e, cycle_ms, bitrate_bps: BUILTIN_BITRATE_BPS };
+        let mapping =
+            Mapping { signals, e2e, cycle_ms, bitrate_bps: BUILTIN_BITRATE_BPS, data_bitrate_bps: BUILTIN_BITRATE_BPS };
         // The built-in wheel radius does not matter: our DBC carries rad/s.
         Self::compile(plan, &mapping, 0.5, "built-in".as_ref())
     }
@@ -311,6 +317,7 @@ impl Rig {
             fields,
             plan,
             bitrate_bps: mapping.bitrate_bps,
+            data_bitrate_bps: mapping.data_bitrate_bps,
             routes,
             group_msg,
             msg_group,
@@ -351,9 +358,8 @@ impl Rig {
     pub fn counter_of(&self, frame: &CanFrame) -> Option<u8> {
         let mi = self.plan.index_of(frame.raw_id(), frame.is_extended())?;
         let (_, l) = self.e2e_layout(mi)?;
-        let le = word(frame.data());
         // A counter is at most 8 bits (`compile` checks it).
-        Some(l.counter.get_bits64(le, le.swap_bytes()) as u8)
+        Some(l.counter.get_bits(frame.data()) as u8)
     }
 
     /// A protected frame of this profile with its alive counter set to `c`
@@ -362,21 +368,24 @@ impl Rig {
     pub fn with_counter(&self, frame: &CanFrame, c: u8) -> Option<CanFrame> {
         let mi = self.plan.index_of(frame.raw_id(), frame.is_extended())?;
         let (data_id, l) = self.e2e_layout(mi)?;
-        let data = frame.data();
-        let n = data.len().min(8);
-        let (mut le, mut be) = (word(data), word(data).swap_bytes());
-        let old = l.counter.get_bits64(le, be);
-        let (mut cl, mut cb) = (0u64, 0u64);
-        l.counter.or_bits64(&mut cl, &mut cb, old);
-        le ^= cl;
-        be ^= cb;
-        l.counter.or_bits64(&mut le, &mut be, u64::from(c.min(l.counter_max)));
-        let mut bytes =
-            if l.counter.order == crate::can::plan::ByteOrder::Intel { le.to_le_bytes() } else { be.to_be_bytes() };
+        let mut buf = [0u8; MAX_PAYLOAD];
+        let n = frame.data().len();
+        let bytes = buf.get_mut(..n)?;
+        bytes.copy_from_slice(frame.data());
+        l.counter.put_bits(bytes, u64::from(c.min(l.counter_max)));
         if let Some(b) = l.crc_byte.filter(|b| *b < n) {
-            bytes[b] = e2e::crc_except(data_id, &bytes[..n], b);
+            bytes[b] = e2e::crc_except(data_id, bytes, b);
         }
-        CanFrame::new(frame.id(), &bytes[..n])
+        if frame.is_fd() {
+            CanFrame::fd(frame.id(), bytes, frame.is_brs())
+        } else {
+            CanFrame::new(frame.id(), bytes)
+        }
+    }
+
+    /// Whether any message the nodes exchange is a CAN FD frame.
+    pub fn uses_fd(&self) -> bool {
+        self.group_msg.iter().flatten().any(|&mi| self.plan.messages.get(mi).is_some_and(|m| m.fd))
     }
 
     /// The message index of a group, when mapped.
@@ -414,28 +423,45 @@ impl Rig {
         let gi = group_index(g);
         let mi = self.group_msg[gi]?;
         let m = &self.plan.messages[mi];
-        // Classic frames only (`compile` refuses larger ones): the payload is
-        // built as one little-endian and one big-endian word.
-        let (mut le, mut be) = (0u64, 0u64);
-        for f in &self.fields[gi] {
-            if let (Some(sw), Some(muxv)) = (f.switch, f.plan.mux) {
-                sw.or_bits64(&mut le, &mut be, muxv);
+        let counter = self.e2e[mi].as_ref().zip(tx).map(|(e, tx)| (e, u64::from(tx.next_counter_to(e.counter_max))));
+        let mut buf = [0u8; MAX_PAYLOAD];
+        // `compile` keeps every message within 64 bytes.
+        let n = m.size.min(MAX_PAYLOAD);
+        if n <= 8 {
+            // A payload of up to 8 bytes is built as one little-endian and
+            // one big-endian word.
+            let (mut le, mut be) = (0u64, 0u64);
+            for f in &self.fields[gi] {
+                if let (Some(sw), Some(muxv)) = (f.switch, f.plan.mux) {
+                    sw.or_bits64(&mut le, &mut be, muxv);
+                }
+                let v = vals.get(f.value).copied().unwrap_or(0.0);
+                f.plan.layout.or_bits64(&mut le, &mut be, f.plan.raw_bits(v * f.from_internal));
             }
-            let v = vals.get(f.value).copied().unwrap_or(0.0);
-            f.plan.layout.or_bits64(&mut le, &mut be, f.plan.raw_bits(v * f.from_internal));
+            if let Some((e, c)) = counter {
+                m.signals[e.counter].layout.or_bits64(&mut le, &mut be, c);
+            }
+            buf[..8].copy_from_slice(&(le | be.swap_bytes()).to_le_bytes());
+        } else {
+            // A CAN FD payload: each signal through its 16-byte window.
+            let d = &mut buf[..n];
+            for f in &self.fields[gi] {
+                if let (Some(sw), Some(muxv)) = (f.switch, f.plan.mux) {
+                    sw.put_bits(d, muxv);
+                }
+                let v = vals.get(f.value).copied().unwrap_or(0.0);
+                f.plan.layout.put_bits(d, f.plan.raw_bits(v * f.from_internal));
+            }
+            if let Some((e, c)) = counter {
+                m.signals[e.counter].layout.put_bits(d, c);
+            }
         }
-        // Protected when the profile says so and the caller counts.
-        let e2e = self.e2e[mi].as_ref().zip(tx).map(|(e, tx)| {
-            m.signals[e.counter].layout.or_bits64(&mut le, &mut be, u64::from(tx.next_counter_to(e.counter_max)));
-            e
-        });
-        let mut bytes = (le | be.swap_bytes()).to_le_bytes();
-        if let Some(e) = e2e.filter(|e| e.crc.is_some()) {
-            // The CRC is one whole byte (checked by `compile`).
-            let n = m.size.min(8);
-            bytes[e.crc_byte.min(7)] = e2e::crc_except(e.data_id, &bytes[..n], e.crc_byte);
+        // Protected when the profile says so and the caller counts; the CRC
+        // is one whole byte inside the payload (checked by `compile`).
+        if let Some((e, _)) = counter.filter(|(e, _)| e.crc.is_some() && e.crc_byte < n) {
+            buf[e.crc_byte] = e2e::crc_except(e.data_id, &buf[..n], e.crc_byte);
         }
-        CanFrame::new(id_of(m)?, &bytes[..m.size.min(8)])
+        frame_of(m, &buf[..n])
     }
 
     /// Decodes a frame into its group's values (absent optional signals
@@ -461,12 +487,24 @@ impl Rig {
         if data.len() != m.size {
             return Err(CodecError::WrongLength { id, expected: m.size, received: data.len() });
         }
-        let mut padded = [0u8; 8];
-        let n = data.len().min(8);
-        padded[..n].copy_from_slice(&data[..n]);
-        let le = u64::from_le_bytes(padded);
+        let fields = &self.fields[group_index(g)];
+        if data.len() > 8 {
+            // A CAN FD payload: each signal through its 16-byte window.
+            for f in fields {
+                if let (Some(sw), Some(muxv)) = (f.switch, f.plan.mux) {
+                    if sw.get_bits(data) != muxv {
+                        continue;
+                    }
+                }
+                if let Some(o) = out.get_mut(f.value) {
+                    *o = f.plan.physical(f.plan.layout.get_bits(data)) * f.to_internal;
+                }
+            }
+            return Ok(g);
+        }
+        let le = word(data);
         let be = le.swap_bytes();
-        for f in &self.fields[group_index(g)] {
+        for f in fields {
             if let (Some(sw), Some(muxv)) = (f.switch, f.plan.mux) {
                 if sw.get_bits64(le, be) != muxv {
                     continue;
@@ -550,16 +588,21 @@ impl Routing {
         }
         let unit = m.unit.as_deref().unwrap_or(&sig.unit);
         let to_internal = units::factor(info.quantity, unit, wheel_radius_m)?;
-        if msg.size > 8 {
-            return Err(format!(
-                "message {} is a CAN FD frame of {} bytes: the nodes carry classic frames of up to 8",
-                msg.name, msg.size
-            ));
-        }
         self.group_msg[gi] = Some(mi);
         self.msg_group[mi] = Some(info.group);
         self.routes[m.sig] = Some(Route { msg: mi, sig: si, to_internal });
         Ok(())
+    }
+}
+
+/// The frame of a message with this payload: CAN FD (with its bit-rate
+/// switch) when the DBC says so, classic otherwise.
+fn frame_of(m: &MessagePlan, data: &[u8]) -> Option<CanFrame> {
+    let id = id_of(m)?;
+    if m.fd {
+        CanFrame::fd(id, data, m.brs)
+    } else {
+        CanFrame::new(id, data)
     }
 }
 

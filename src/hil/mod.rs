@@ -79,8 +79,13 @@ pub fn stop_on_signals() -> Arc<AtomicBool> {
 }
 
 /// Opens a SocketCAN endpoint for a DBC node: its receive filter is what
-/// the DBC says the node consumes.
+/// the DBC says the node consumes. A rig with CAN FD frames needs an
+/// interface that carries them (MTU 72): anything else is an error here,
+/// before the first frame.
 pub fn open_for(iface: &str, rig: &crate::can::rig::Rig, node: &'static str) -> Result<SocketCanBus, RunError> {
+    if rig.uses_fd() {
+        crate::linux_can::require_fd(iface)?;
+    }
     Ok(SocketCanBus::open(iface, &crate::node::receive_ids(rig, node))?)
 }
 

@@ -83,7 +83,7 @@ pub enum FrameKind {
 }
 
 /// Largest payload of a frame (CAN FD).
-pub const MAX_DATA: usize = 64;
+pub const MAX_DATA: usize = crate::can::frame::MAX_DATA;
 
 /// One logged frame.
 #[derive(Clone, Copy, PartialEq, Eq)]
@@ -173,8 +173,7 @@ pub enum FrameError {
     },
 }
 
-/// The CAN FD payload lengths.
-pub const FD_LENGTHS: [usize; 16] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64];
+pub use crate::can::frame::FD_LENGTHS;
 
 impl LogFrame {
     fn check_id(id: u32, extended: bool) -> Result<(), FrameError> {
@@ -233,7 +232,7 @@ impl LogFrame {
         f
     }
 
-    /// From a classic frame of the bench.
+    /// From a frame of the bench, classic or CAN FD.
     pub fn from_can(timestamp: Duration, frame: &crate::can::CanFrame) -> Self {
         use embedded_can::Frame as _;
         let data = frame.data();
@@ -241,6 +240,8 @@ impl LogFrame {
             timestamp,
             id: frame.raw_id(),
             extended: frame.is_extended(),
+            fd: frame.is_fd(),
+            brs: frame.is_brs(),
             len: data.len() as u8,
             ..Self::default()
         };

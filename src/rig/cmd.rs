@@ -1,6 +1,7 @@
 //! `abs-hil rig check FILE` and `abs-hil rig template FILE.dbc`.
 
 use super::{profile, template, Group, Rig, RigError};
+use crate::can::plan::MessagePlan;
 use crate::config::ConfigError;
 use crate::output::{self, OutputError};
 use clap::Subcommand;
@@ -113,8 +114,40 @@ pub fn worst_case_bits(dlc: usize, extended: bool) -> u32 {
     }
 }
 
+/// Worst-case length in bits of a CAN FD data frame with `len` bytes, with
+/// bit stuffing, as (bits at the nominal rate, bits at the data rate when
+/// the bit-rate switch is on). Nominal phase: SOF, identifier, RRS, IDE,
+/// FDF, res, BRS (17 bits with an 11-bit identifier, 36 with a 29-bit one)
+/// with a stuff bit every 4 bits after the first, then CRC delimiter, ACK,
+/// ACK delimiter, EOF and intermission (13). Data phase: ESI, DLC and the
+/// payload (5 + 8 n) with a stuff bit every 4 bits, then the stuff count and
+/// the CRC-17 (up to 16 bytes) or CRC-21 with their fixed stuff bits (27 or
+/// 32). ISO 11898-1:2015; the same count as canbusload's for FD.
+pub fn worst_case_fd_bits(len: usize, extended: bool) -> (u32, u32) {
+    let n = u32::try_from(len).unwrap_or(64).min(64);
+    let arb = if extended { 36 } else { 17 };
+    let data = 5 + 8 * n;
+    let crc = if n <= 16 { 27 } else { 32 };
+    (arb + (arb - 1) / 4 + 13, data + (data - 1) / 4 + crc)
+}
+
+/// The time a message's frame holds the bus at worst, in seconds, and its
+/// worst-case bits as the frame table prints them.
+fn frame_time_s(rig: &Rig, m: &MessagePlan) -> (f64, String) {
+    if m.fd {
+        let (nominal, data) = worst_case_fd_bits(m.size, m.extended);
+        let data_rate = if m.brs { rig.data_bitrate_bps } else { rig.bitrate_bps };
+        let t = f64::from(nominal) / f64::from(rig.bitrate_bps) + f64::from(data) / f64::from(data_rate);
+        (t, format!("{nominal} + {data} (FD{})", if m.brs { ", BRS" } else { "" }))
+    } else {
+        let bits = worst_case_bits(m.size, m.extended);
+        (f64::from(bits) / f64::from(rig.bitrate_bps), bits.to_string())
+    }
+}
+
 /// The frames a profile puts on the bus, at its cycle times, with the
-/// worst-case bus load at its bit rate.
+/// worst-case bus load at its bit rate (and, for CAN FD frames with the
+/// bit-rate switch, the data phase at its data bit rate).
 pub fn frame_table(rig: &Rig) -> String {
     let mut o = String::new();
     let _ = writeln!(o, "rig profile {} (DBC {})\n", rig.name, rig.plan.source_name);
@@ -124,9 +157,9 @@ pub fn frame_table(rig: &Rig) -> String {
     for g in Group::ALL {
         let Some(m) = rig.message_of(g) else { continue };
         let Some(mi) = rig.plan.index_of(m.id, m.extended) else { continue };
-        let bits = worst_case_bits(m.size, m.extended);
+        let (t, bits) = frame_time_s(rig, m);
         let cycle = rig.cycle_ms(mi).max(1);
-        let load = f64::from(bits) * 1000.0 / f64::from(cycle) / f64::from(rig.bitrate_bps);
+        let load = t * 1000.0 / f64::from(cycle);
         total += load;
         let e2e = match rig.e2e(mi) {
             None => "none".to_string(),
@@ -142,7 +175,13 @@ pub fn frame_table(rig: &Rig) -> String {
             load * 100.0
         );
     }
-    let _ = writeln!(o, "\nworst-case bus load at {} kbit/s: {:.1} %", rig.bitrate_bps / 1000, total * 100.0);
+    let data_phase = if rig.uses_fd() {
+        format!(", CAN FD data phase {} kbit/s", rig.data_bitrate_bps / 1000)
+    } else {
+        String::new()
+    };
+    let _ =
+        writeln!(o, "\nworst-case bus load at {} kbit/s{data_phase}: {:.1} %", rig.bitrate_bps / 1000, total * 100.0);
     let missing: Vec<&str> = Group::ALL
         .iter()
         .filter(|g| rig.message_of(**g).is_none())

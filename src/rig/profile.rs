@@ -4,6 +4,7 @@
 //! ```toml
 //! dbc = "my_ecu.dbc"            # relative to this file
 //! bitrate_bps = 500000          # optional, for bus-load figures (500 kbit/s)
+//! data_bitrate_bps = 2000000    # optional, the CAN FD data phase (2 Mbit/s)
 //! [signals]                     # our name = message, signal, unit of the DBC value
 //! wheel_speed_fl = { message = "WHEEL_SPEEDS", signal = "WS_FL", unit = "km/h" }
 //! [e2e.WHEEL_SPEEDS]            # optional: none, counter, or crc8-j1850
@@ -28,6 +29,9 @@ pub const MAX_DBC_BYTES: u64 = 16 << 20;
 /// Bus bit rate when a profile gives none.
 pub const DEFAULT_BITRATE_BPS: u32 = 500_000;
 
+/// CAN FD data-phase bit rate when a profile gives none.
+pub const DEFAULT_DATA_BITRATE_BPS: u32 = 2_000_000;
+
 /// Allowed bit rates: 10 kbit/s to 8 Mbit/s (a CAN FD data phase).
 pub const BITRATE_RANGE_BPS: (u32, u32) = (10_000, 8_000_000);
 
@@ -39,6 +43,7 @@ pub const CYCLE_RANGE_MS: (u32, u32) = (1, 10_000);
 struct File {
     dbc: String,
     bitrate_bps: Option<i64>,
+    data_bitrate_bps: Option<i64>,
     #[serde(default)]
     signals: BTreeMap<String, SigEntry>,
     #[serde(default)]
@@ -91,11 +96,28 @@ impl Profile {
         let toml: input::TomlFile<File> = input::read_toml(path)?;
         let line = |key: &str| toml.line(key);
         let file = &toml.value;
+        let bitrate_bps = bitrate_of(file.bitrate_bps, DEFAULT_BITRATE_BPS, "bitrate_bps", path, &line)?;
+        let data_bitrate_bps = bitrate_of(
+            file.data_bitrate_bps,
+            DEFAULT_DATA_BITRATE_BPS.max(bitrate_bps),
+            "data_bitrate_bps",
+            path,
+            &line,
+        )?;
+        if data_bitrate_bps < bitrate_bps {
+            return Err(bad(
+                path,
+                line("data_bitrate_bps"),
+                "data_bitrate_bps",
+                format!("{data_bitrate_bps} bit/s is below the nominal bitrate_bps {bitrate_bps}: the CAN FD data phase is at least as fast"),
+            ));
+        }
         let mapping = Mapping {
             signals: signals_of(file, path, &line)?,
             e2e: e2e_of(file, path, &line)?,
             cycle_ms: cycles_of(file, path, &line)?,
-            bitrate_bps: bitrate_of(file, path, &line)?,
+            bitrate_bps,
+            data_bitrate_bps,
         };
         let dbc_path = path.parent().unwrap_or(Path::new(".")).join(&file.dbc);
         let dbc_text = input::read_text_limited(&dbc_path, MAX_DBC_BYTES).map_err(|e| match e {
@@ -113,11 +135,11 @@ impl Profile {
     }
 }
 
-fn bitrate_of(file: &File, path: &Path, line: LineOf) -> Result<u32, RigError> {
-    let Some(b) = file.bitrate_bps else { return Ok(DEFAULT_BITRATE_BPS) };
+fn bitrate_of(value: Option<i64>, default: u32, key: &str, path: &Path, line: LineOf) -> Result<u32, RigError> {
+    let Some(b) = value else { return Ok(default) };
     u32::try_from(b).ok().filter(|b| (BITRATE_RANGE_BPS.0..=BITRATE_RANGE_BPS.1).contains(b)).ok_or_else(|| {
         let (lo, hi) = BITRATE_RANGE_BPS;
-        bad(path, line("bitrate_bps"), "bitrate_bps", format!("{b} is outside {lo} to {hi} bit/s"))
+        bad(path, line(key), key, format!("{b} is outside {lo} to {hi} bit/s"))
     })
 }
 

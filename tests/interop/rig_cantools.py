@@ -1,9 +1,11 @@
 """Our packing plan against cantools, byte for byte (issue 9): every vector
-that tests/rig.rs wrote for the example rig DBC is encoded by cantools from
-the same physical values and must give the same bytes; cantools must decode
-our bytes to the same values. Usage: python rig_cantools.py DIR DBC"""
+that tests/rig.rs wrote for an example rig DBC (DIR/<DBC stem>_vectors.json:
+the classic one and the CAN FD one) is encoded by cantools from the same
+physical values and must give the same bytes; cantools must decode our bytes
+to the same values. Usage: python rig_cantools.py DIR DBC"""
 import json
 import math
+import pathlib
 import sys
 
 import cantools
@@ -12,7 +14,7 @@ import cantools
 def main() -> int:
     directory, dbc_path = sys.argv[1], sys.argv[2]
     db = cantools.database.load_file(dbc_path, strict=True)
-    vectors = json.load(open(f"{directory}/rig_vectors.json"))
+    vectors = json.load(open(f"{directory}/{pathlib.Path(dbc_path).stem}_vectors.json"))
     bad = 0
     for v in vectors:
         msg = db.get_message_by_name(v["message"])
@@ -29,7 +31,8 @@ def main() -> int:
                 bad += 1
                 if bad <= 5:
                     print(f"{msg.name}.{name}: cantools decodes {got}, we wrote {want}")
-    print(f"rig_cantools: {len(vectors)} frames of {dbc_path}, {bad} mismatches")
+    fd = sum(1 for v in vectors if len(v["data"]) > 16)
+    print(f"rig_cantools: {len(vectors)} frames of {dbc_path} ({fd} of them CAN FD), {bad} mismatches")
     return 1 if bad else 0
 
 
