@@ -21,9 +21,13 @@
 //! seen in every case of `compare --set all` with every controller, sensor
 //! noise 3x and 2 ms bus latency included (measured: 13.2 rad/s, 1.9 A,
 //! 8.3 m/s^2, 0.02 pedal per cycle), and far below what random data gives.
-//! After a message has timed out, its reference is reacquired from two
-//! consecutive frames that agree with each other; until then nothing is
-//! used. (The first frame of a run is taken as the reference.)
+//! A message's reference is acquired from two consecutive frames that
+//! agree with each other, at the start of a run and again after the message
+//! has timed out; until then nothing is used. (A run's first frame used to
+//! be taken as it came: over vcan, under a flood started before the nodes,
+//! that first frame was forged, the speed estimate started at 71 m/s
+//! instead of 28, and converging down taught it a bias that lengthened the
+//! stop by 9 %.)
 //!
 //! Second senders: a [`RateGuard`] per identifier lets frames through at
 //! one per cycle with a burst of [`RATE_BURST`]; more means another node
@@ -100,11 +104,6 @@ pub enum Verdict {
 pub struct Reference<const N: usize> {
     accepted: Option<[f64; N]>,
     candidate: Option<[f64; N]>,
-    /// Set once the message has timed out: from then on a reference is
-    /// acquired from two agreeing frames. The very first frame of a run is
-    /// taken as it comes (the start of a run is as it always was, and a
-    /// forged first frame is undone by the timeout it causes).
-    strict: bool,
 }
 
 impl<const N: usize> Reference<N> {
@@ -122,7 +121,6 @@ impl<const N: usize> Reference<N> {
             (Some(r), _) if near(&r) => {}
             (Some(_), _) => return Verdict::Implausible,
             (None, Some(c)) if near(&c) => {}
-            (None, _) if !self.strict => {}
             (None, _) => {
                 self.candidate = Some(*values);
                 return Verdict::Acquiring;
@@ -152,7 +150,7 @@ impl<const N: usize> Reference<N> {
     /// Forgets the reference (its message timed out: the next values are
     /// checked only against each other).
     pub fn reset(&mut self) {
-        *self = Self { accepted: None, candidate: None, strict: true };
+        *self = Self::default();
     }
 
     /// Whether a reference is held.
@@ -254,8 +252,8 @@ mod tests {
 
     #[test]
     fn a_reference_is_acquired_from_two_agreeing_frames_and_rejects_jumps() {
+        // At the start of a run, as after a timeout (`reset`).
         let mut r = Reference::<2>::default();
-        r.reset();
         let step = [1.0, 1.0];
         assert_eq!(r.check(&[10.0, 10.0], 1, &step, &[(0.0, 100.0); 2]), Verdict::Acquiring);
         // A random frame replaces the candidate; two agreeing frames win.

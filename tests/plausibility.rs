@@ -136,6 +136,96 @@ fn random_speed_frames_with_valid_crcs_are_dropped_as_implausible_and_flagged() 
     assert!(flagged > 100, "FaultImplausible and FaultSecondSender in the status frames: {flagged}");
 }
 
+/// Valid-CRC WheelSpeeds frames of every counter value, all four wheels
+/// at `speed_radps`: whatever the plant's counter is, one of them claims
+/// any gap.
+fn forged_every_counter(speed_radps: f64) -> Vec<CanFrame> {
+    (0..15u8)
+        .map(|c| {
+            let raw = (speed_radps / 0.025).round() as u64;
+            let mut w: u64 = u64::from(c) << 8;
+            for k in 0..4 {
+                w |= raw << (12 + 13 * k);
+            }
+            let mut data = w.to_le_bytes();
+            data[0] = abs_hil::can::e2e::crc(0x1100, &data);
+            CanFrame::new(abs_hil::can::messages::WheelSpeeds::MESSAGE_ID, &data).unwrap()
+        })
+        .collect()
+}
+
+#[test]
+fn a_late_sender_back_in_sequence_ends_the_resync_so_a_forged_counter_gap_is_refused() {
+    // The plant's sensor frames held 8 ms from 1.0 s (a late sender, not a
+    // lost one): the inputs time out, the E2E receivers resync, and the
+    // frames come back in sequence. 100 ms later a second sender's frames,
+    // 100 rad/s above the true wheel speeds, with every counter value: the
+    // ones that claim four or more lost frames would pass a plausibility
+    // window widened by that claim if the resync had stayed open. Over
+    // vcan one such frame took the speed estimate 9 m/s high for 1.5 s.
+    let cfg = Config::default();
+    let mut sc = Scenario::load("wet-jennite").unwrap();
+    sc.faults = Scenario::parse(
+        "initial_speed_kph = 100\n[[road]]\nfrom_m = 0.0\nsurface = \"wet-jennite\"\n\
+         [[fault]]\nstart_s = 1.0\nduration_s = 0.05\nkind = \"delay\"\ndelay_ms = 8\n",
+        std::path::Path::new("late.toml"),
+    )
+    .unwrap()
+    .faults;
+    let true_omega = std::cell::Cell::new(0.0);
+    let mut max_est = 0.0_f64;
+    let (p, c) = drive(
+        &cfg,
+        &sc,
+        20_000,
+        |k| if k == 1150 { forged_every_counter(true_omega.get() + 100.0) } else { vec![] },
+        |_| vec![],
+        |k, p, c, _| {
+            if k == 1149 {
+                // The wheels roll at about 20 % slip under ABS.
+                true_omega.set(0.8 * p.truth().speed_mps / cfg.vehicle.wheel_radius_m);
+            }
+            if p.truth().speed_mps > 1.0 {
+                max_est = max_est.max(c.last.est_speed_mps - p.truth().speed_mps);
+            }
+        },
+    );
+    assert!(p.truth().stopped);
+    assert!(c.sensor_timeouts[0] >= 1, "the delay must time the speeds out: {:?}", c.sensor_timeouts);
+    assert!(max_est < 2.0, "a forged frame took the speed estimate {max_est} m/s above the truth");
+    assert!(c.implausible[0] >= 1, "{:?}", c.implausible);
+}
+
+#[test]
+fn a_forged_first_frame_does_not_seed_the_speed_estimate() {
+    // A flood that was running before the nodes started: the controller's
+    // very first wheel-speed frame is a second sender's, with a valid CRC.
+    // Over vcan that frame was taken as the reference and the estimate
+    // started at 71 m/s instead of 28 (and learned a bias on the way down
+    // that lengthened the stop by 9 %). A reference is now acquired from
+    // two agreeing frames, at the start as after a timeout.
+    let cfg = Config::default();
+    let sc = Scenario::load("wet-jennite").unwrap();
+    let clean = drive(&cfg, &sc, 20_000, |_| vec![], |_| vec![], |_, _, _, _| {}).0.truth().distance_m;
+    let mut max_est = 0.0_f64;
+    let (p, c) = drive(
+        &cfg,
+        &sc,
+        20_000,
+        |k| if k == 0 { forged_every_counter(185.0).into_iter().take(1).collect() } else { vec![] },
+        |_| vec![],
+        |_, p, c, _| {
+            if c.state() != abs_hil::can::codec::NodeState::Idle && p.truth().speed_mps > 1.0 {
+                max_est = max_est.max(c.last.est_speed_mps - p.truth().speed_mps);
+            }
+        },
+    );
+    let d = p.truth().distance_m;
+    assert!(max_est < 2.0, "the forged first frame took the estimate {max_est} m/s above the truth");
+    assert!((d / clean - 1.0).abs() < 0.01, "{d} m against {clean} m");
+    assert_eq!(c.sensor_timeouts, [0; 3], "the genuine frames were never refused for long");
+}
+
 #[test]
 fn status_and_torque_frames_from_a_third_node_are_flagged_not_recorded() {
     let cfg = Config::default();

@@ -956,13 +956,14 @@ fn a_random_flood_on_wheel_speeds_is_rejected_flagged_and_the_stop_completes() {
     assert!(c["too_fast"][0].as_u64().unwrap() > 0, "a second sender on 0x100: {c}");
 }
 
-/// Issue 10's acceptance for the flood. It does not hold in the emulated
-/// guest: the flooded stops run 19-52 % long with 0.3-1.1 s of lock on
-/// every wheel, while the in-process test with one valid-CRC forged frame
-/// per tick (tests/plausibility.rs) changes the stop by 0.01 %. Ignored
-/// until the cause is found (docs/hil.md, "Forged frames over vcan").
+/// Issue 10's acceptance for the flood: `cangen -g 1` and `-g 2` on 0x100
+/// (1000 and 500 random frames a second) change the stop by less than 5 %
+/// and lock no wheel. Until two fixes it failed in the guest (+19-133 %,
+/// locks of seconds): a run's first frame was taken unchecked (a forged one
+/// seeded the speed estimate), and a late sender back in sequence left the
+/// E2E resync open (a forged counter could then claim any gap and widen
+/// the plausibility window); tests/plausibility.rs has both in process.
 #[test]
-#[ignore = "fails in the TCG guest: +19-52 % and locks under a 500/s flood; cause not found (docs/hil.md)"]
 fn a_random_flood_on_wheel_speeds_changes_the_stop_by_less_than_5_percent_and_locks_no_wheel() {
     require_vcan();
     let clean = bench_stop(None);

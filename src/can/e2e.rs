@@ -267,7 +267,13 @@ impl E2eReceiver {
         match delta {
             0 => E2eCheck::Repeated,
             1 => {
+                // In sequence: the sender is back where it was, so the
+                // resync is over (left open, it would let the next frame of
+                // a second sender in with any counter, and widen the
+                // plausibility window by the frames that counter claims
+                // lost: a forged frame got through so over vcan).
                 self.last = Some(counter);
+                self.any_gap = false;
                 E2eCheck::Ok
             }
             d if self.any_gap => {
@@ -384,5 +390,18 @@ mod tests {
         assert_eq!(rx.check(&protected(0x1100, 12)), E2eCheck::OkSomeLost { lost: 6 });
         // Then the normal gap limit applies again.
         assert!(matches!(rx.check(&protected(0x1100, 1)), E2eCheck::WrongSequence { .. }));
+    }
+
+    #[test]
+    fn a_frame_in_sequence_ends_the_resync() {
+        // The sender was only late: its next counter follows the last one.
+        // A second sender's frame after that gets the normal gap limit, not
+        // the resync's "any gap".
+        let mut rx = E2eReceiver::new(0x1100, 3);
+        assert!(rx.check(&protected(0x1100, 5)).accepted());
+        rx.resync();
+        assert_eq!(rx.check(&protected(0x1100, 6)), E2eCheck::Ok);
+        assert_eq!(rx.check(&protected(0x1100, 7)), E2eCheck::Ok);
+        assert_eq!(rx.check(&protected(0x1100, 3)), E2eCheck::WrongSequence { expected: 8, received: 3 });
     }
 }
