@@ -148,6 +148,8 @@ pub struct Plant {
     truth: Truth,
     /// Per wheel: 1 for a healthy coil, 0 for an open or shorted one.
     coil_live: Wheels<f64>,
+    /// The substep `coil_decay` was last worked out for, and its value.
+    coil_decay: (f64, f64),
 }
 
 impl Plant {
@@ -173,7 +175,7 @@ impl Plant {
             ..Truth::default()
         };
         for w in Wheel::ALL {
-            truth.peak_mu[w] = road.tire_at(axle_position(&truth, vehicle, w), w.is_left()).peak_mu();
+            truth.peak_mu[w] = road.tire_and_peak_at(axle_position(&truth, vehicle, w), w.is_left()).1;
         }
         Self {
             vehicle: vehicle.clone(),
@@ -190,6 +192,7 @@ impl Plant {
             inertia: vehicle.wheel_inertia_kgm2(),
             truth,
             coil_live: Wheels::splat(1.0),
+            coil_decay: (f64::NAN, 0.0),
         }
     }
 
@@ -213,14 +216,13 @@ impl Plant {
     pub fn step(&mut self, inputs: &PlantInputs, dt_s: f64) -> SensorReadings {
         let n = self.settings.substeps.max(1);
         let h = dt_s / f64::from(n);
+        let coil_decay = self.coil_decay(h);
         let v = &self.vehicle;
         let r = v.wheel_radius_m;
         let full = self.ecb.full_current_a();
-        let coil_decay = (-h * self.ecb.coil_resistance_ohm / self.ecb.coil_inductance_h).exp();
-        // The surface under each wheel in the last substep that moved: its
-        // peak friction (a log and an exp, not physics of the substep) is
-        // worked out once per step, after the substeps.
-        let mut last_tire = [None; 4];
+        // The peak friction of the surface under each wheel in the last
+        // substep that moved (the road works it out once per segment).
+        let mut last_peak = [None; 4];
         for _ in 0..n {
             let t = &mut self.truth;
             if t.stopped {
@@ -241,7 +243,7 @@ impl Plant {
                 let target = inputs.duty[w].clamp(0.0, 1.0) * full * self.coil_live[w];
                 t.current_a[w] = (target + (t.current_a[w] - target) * coil_decay * self.coil_live[w]).max(0.0);
 
-                let tire = self.road.tire_at(axle_position(t, v, w), w.is_left());
+                let (tire, peak_mu) = self.road.tire_and_peak_at(axle_position(t, v, w), w.is_left());
                 let road =
                     RoadState { speed_mps: t.speed_mps, accel_mps2: t.accel_mps2, normal_load_n: t.normal_load_n[w] };
                 let floor = self.settings.slip_speed_floor_mps;
@@ -259,7 +261,7 @@ impl Plant {
                 t.omega_radps[w] = omega;
                 t.brake_torque_nm[w] = torque;
                 t.tire_force_n[w] = force;
-                last_tire[i] = Some(tire);
+                last_peak[i] = Some(peak_mu);
                 total_force += force;
             }
             let accel = -(total_force + v.resistance_n(t.speed_mps)) / v.mass_kg;
@@ -281,8 +283,8 @@ impl Plant {
             }
         }
         for (i, w) in Wheel::ALL.into_iter().enumerate() {
-            if let Some(tire) = last_tire[i] {
-                self.truth.peak_mu[w] = tire.peak_mu();
+            if let Some(peak_mu) = last_peak[i] {
+                self.truth.peak_mu[w] = peak_mu;
             }
         }
         self.read_sensors(inputs.pedal)
@@ -297,7 +299,7 @@ impl Plant {
         let h = dt_s / f64::from(n);
         let r = self.vehicle.wheel_radius_m;
         let full = self.ecb.full_current_a();
-        let coil_decay = (-h * self.ecb.coil_resistance_ohm / self.ecb.coil_inductance_h).exp();
+        let coil_decay = self.coil_decay(h);
         for _ in 0..n {
             let t = &mut self.truth;
             let target = duty.clamp(0.0, 1.0) * full;
@@ -316,6 +318,18 @@ impl Plant {
         }
         self.truth.stopped = done;
         self.read_sensors(0.0)
+    }
+
+    /// The coil current's decay over a substep of `h_s`, exp(-h R / L):
+    /// worked out on the first step and again only when the substep changes.
+    fn coil_decay(&mut self, h_s: f64) -> f64 {
+        let (at_h_s, decay) = self.coil_decay;
+        if at_h_s.to_bits() == h_s.to_bits() {
+            return decay;
+        }
+        let decay = (-h_s * self.ecb.coil_resistance_ohm / self.ecb.coil_inductance_h).exp();
+        self.coil_decay = (h_s, decay);
+        decay
     }
 
     fn read_sensors(&mut self, pedal: f64) -> SensorReadings {

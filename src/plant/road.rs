@@ -32,9 +32,25 @@ pub struct Segment {
 /// The road: per track, segments sorted by start.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Road {
-    left: Vec<(f64, Burckhardt)>,
-    right: Vec<(f64, Burckhardt)>,
+    left: Vec<Track>,
+    right: Vec<Track>,
     segments: Vec<Segment>,
+}
+
+/// One segment of one track: its start, its tire, and the tire's peak
+/// friction (a log and an exp, worked out once here rather than on every
+/// plant step).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Track {
+    from_m: f64,
+    tire: Burckhardt,
+    peak_mu: f64,
+}
+
+impl Track {
+    fn new(from_m: f64, tire: Burckhardt) -> Self {
+        Self { from_m, tire, peak_mu: tire.peak_mu() }
+    }
 }
 
 /// A road that does not cover a track from its start.
@@ -51,20 +67,20 @@ impl Road {
     /// Builds a road; every track must be covered from 0 m (or before).
     pub fn new(segments: Vec<Segment>) -> Result<Self, RoadError> {
         let track = |left: bool| {
-            let mut v: Vec<(f64, Burckhardt)> = segments
+            let mut v: Vec<Track> = segments
                 .iter()
                 .filter(|s| s.side == Side::Both || (s.side == Side::Left) == left)
-                .map(|s| (s.from_m, s.tire))
+                .map(|s| Track::new(s.from_m, s.tire))
                 .collect();
             // Stable: of two segments at the same start, the later one wins.
-            v.sort_by(|a, b| a.0.total_cmp(&b.0));
+            v.sort_by(|a, b| a.from_m.total_cmp(&b.from_m));
             v
         };
         let (left, right) = (track(true), track(false));
-        if left.first().is_none_or(|s| s.0 > 0.0) {
+        if left.first().is_none_or(|s| s.from_m > 0.0) {
             return Err(RoadError { side: "left" });
         }
-        if right.first().is_none_or(|s| s.0 > 0.0) {
+        if right.first().is_none_or(|s| s.from_m > 0.0) {
             return Err(RoadError { side: "right" });
         }
         Ok(Self { left, right, segments })
@@ -73,8 +89,8 @@ impl Road {
     /// One surface everywhere.
     pub fn uniform(surface: &str, tire: Burckhardt) -> Self {
         Self {
-            left: vec![(0.0, tire)],
-            right: vec![(0.0, tire)],
+            left: vec![Track::new(0.0, tire)],
+            right: vec![Track::new(0.0, tire)],
             segments: vec![Segment { from_m: 0.0, tire, surface: surface.into(), side: Side::Both }],
         }
     }
@@ -82,9 +98,21 @@ impl Road {
     /// Tire coefficients at `position_m` on the left or right track. Before
     /// the first segment, the first segment applies.
     pub fn tire_at(&self, position_m: f64, left: bool) -> Burckhardt {
+        self.track_at(position_m, left).tire
+    }
+
+    /// [`Self::tire_at`] and that tire's peak friction
+    /// ([`Burckhardt::peak_mu`], to the bit).
+    pub fn tire_and_peak_at(&self, position_m: f64, left: bool) -> (Burckhardt, f64) {
+        let t = self.track_at(position_m, left);
+        (t.tire, t.peak_mu)
+    }
+
+    fn track_at(&self, position_m: f64, left: bool) -> &Track {
         let track = if left { &self.left } else { &self.right };
         // Few segments: a linear scan from the end is cheapest, no allocation.
-        track.iter().rev().find(|s| s.0 <= position_m).unwrap_or(&track[0]).1
+        // `new` and `uniform` give every track a first segment.
+        track.iter().rev().find(|s| s.from_m <= position_m).unwrap_or(&track[0])
     }
 
     /// The segments as given.
@@ -116,6 +144,11 @@ mod tests {
         assert_eq!(road.tire_at(40.0, true), surface("ice").unwrap().tire);
         assert_eq!(road.tire_at(45.0, false), dry);
         assert_eq!(road.tire_at(61.0, false), surface("snow").unwrap().tire);
+        for (at, left) in [(-3.0, true), (40.0, true), (45.0, false), (61.0, false)] {
+            let (tire, peak) = road.tire_and_peak_at(at, left);
+            assert_eq!(tire, road.tire_at(at, left));
+            assert_eq!(peak.to_bits(), tire.peak_mu().to_bits());
+        }
     }
 
     #[test]
