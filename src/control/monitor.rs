@@ -130,8 +130,29 @@ impl CoilMonitor {
     /// always lies between where it was and where the duty drives it, so a
     /// node that runs late, its model behind the plant, stays inside).
     fn envelope(&self, i: usize) -> (f64, f64) {
-        let all = self.window[i][..self.len].iter().chain(&self.targets[i][..self.len]).copied();
-        all.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)))
+        // Four lanes, folded at the end, and a comparison in place of
+        // `f64::min`/`max` (which test for NaN: a NaN never wins either
+        // way, so the lanes hold no NaN and the result is that of one
+        // `min`/`max` fold in order, but for the sign of a zero, which no
+        // comparison with them sees). It vectorises; the fold ran on every
+        // wheel and tick.
+        let lower = |a: f64, b: f64| if b < a { b } else { a };
+        let upper = |a: f64, b: f64| if b > a { b } else { a };
+        let (mut lo, mut hi) = ([f64::INFINITY; 4], [f64::NEG_INFINITY; 4]);
+        for values in [&self.window[i][..self.len], &self.targets[i][..self.len]] {
+            let mut quads = values.chunks_exact(4);
+            for q in &mut quads {
+                for k in 0..4 {
+                    lo[k] = lower(lo[k], q[k]);
+                    hi[k] = upper(hi[k], q[k]);
+                }
+            }
+            for (k, v) in quads.remainder().iter().enumerate() {
+                lo[k] = lower(lo[k], *v);
+                hi[k] = upper(hi[k], *v);
+            }
+        }
+        (lower(lower(lo[0], lo[1]), lower(lo[2], lo[3])), upper(upper(hi[0], hi[1]), upper(hi[2], hi[3])))
     }
 
     /// What a reading `c` of wheel `w` that is off the model means: near zero
@@ -219,5 +240,42 @@ impl StuckSpeed {
     /// Forgets the anchors (the speeds went stale).
     pub fn reset(&mut self) {
         self.anchor = [None; 4];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The envelope in four lanes is the plain fold in order, on windows of
+    /// every length a current cycle gives (remainders of 0-3 included).
+    #[test]
+    fn envelope_is_the_fold_in_order() {
+        let mut x: u64 = 0x9e37_79b9_7f4a_7c15;
+        let mut next = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for current_cycles in [1, 2, 3, 4, 5, 9, 57, 80] {
+            let mut m = CoilMonitor::new(30.0, 0.02, 1e-3, current_cycles);
+            for tick in 0..300 {
+                let duty = Wheels::splat(0.0).map(|_: f64| next() * 1.2 - 0.1);
+                let mut current = Wheels::splat(0.0).map(|_: f64| next() * 35.0);
+                if tick % 11 == 5 {
+                    current[Wheel::RL] = f64::NAN;
+                }
+                let input = if tick % 7 == 3 { Input::Missing } else { Input::New };
+                m.step(&duty, &current, input);
+                for i in 0..4 {
+                    let all = m.window[i][..m.len].iter().chain(&m.targets[i][..m.len]).copied();
+                    let (lo, hi) = all.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
+                    let (lo4, hi4) = m.envelope(i);
+                    assert!(lo4 == lo || (lo4.is_nan() && lo.is_nan()), "len {} tick {tick} wheel {i}", m.len);
+                    assert!(hi4 == hi || (hi4.is_nan() && hi.is_nan()), "len {} tick {tick} wheel {i}", m.len);
+                }
+            }
+        }
     }
 }
