@@ -44,9 +44,16 @@ impl EcbParams {
     /// and coil current `current_a`. Zero at standstill; Kloss form in speed,
     /// square law with saturation in current.
     pub fn torque_nm(&self, omega_radps: f64, current_a: f64) -> f64 {
+        self.torque_at_full_nm(omega_radps, current_a, self.full_current_a())
+    }
+
+    /// [`Self::torque_nm`] with [`Self::full_current_a`] worked out by the
+    /// caller (the plant does once per step, not on every wheel and substep).
+    #[inline]
+    pub fn torque_at_full_nm(&self, omega_radps: f64, current_a: f64, full_current_a: f64) -> f64 {
         let w = omega_radps.abs() / self.critical_speed_radps;
         let speed_factor = 2.0 * w / (1.0 + w * w);
-        let x = (current_a / self.full_current_a()).max(0.0);
+        let x = (current_a / full_current_a).max(0.0);
         let x2 = x * x;
         let current_factor = (1.0 + self.saturation) * x2 / (1.0 + self.saturation * x2);
         self.peak_torque_nm * speed_factor * current_factor

@@ -220,6 +220,10 @@ impl Plant {
         let v = &self.vehicle;
         let r = v.wheel_radius_m;
         let full = self.ecb.full_current_a();
+        // What drives each coil is the same in every substep of the step.
+        let (live, duty) = (self.coil_live, inputs.duty);
+        let coil_target = Wheel::ALL.map(|w| duty[w].clamp(0.0, 1.0) * full * live[w]);
+        let coil_keep = Wheel::ALL.map(|w| coil_decay * live[w]);
         // The peak friction of the surface under each wheel in the last
         // substep that moved (the road works it out once per segment).
         let mut last_peak = [None; 4];
@@ -240,8 +244,8 @@ impl Plant {
             for (i, w) in Wheel::ALL.into_iter().enumerate() {
                 // Coil: exact solution of L di/dt = V d - R i over the substep;
                 // the driver's flyback diode keeps i >= 0. Open or shorted: none.
-                let target = inputs.duty[w].clamp(0.0, 1.0) * full * self.coil_live[w];
-                t.current_a[w] = (target + (t.current_a[w] - target) * coil_decay * self.coil_live[w]).max(0.0);
+                let target = coil_target[i];
+                t.current_a[w] = (target + (t.current_a[w] - target) * coil_keep[i]).max(0.0);
 
                 let (tire, peak_mu) = self.road.tire_and_peak_at(axle_position(t, v, w), w.is_left());
                 let road =
@@ -253,6 +257,7 @@ impl Plant {
                     &road,
                     &tire,
                     &self.ecb,
+                    full,
                     self.inertia[w],
                     r,
                     floor,
@@ -382,6 +387,7 @@ fn wheel_substep(
     road: &RoadState,
     tire: &tire::Burckhardt,
     ecb: &EcbParams,
+    full_current_a: f64,
     inertia: f64,
     r: f64,
     floor_mps: f64,
@@ -392,7 +398,7 @@ fn wheel_substep(
     let slip = (v - r * omega) / denom;
     let (mu, slope) = tire.mu_and_slope(slip);
     let force = mu * road.normal_load_n;
-    let torque = ecb.torque_nm(omega, current_a);
+    let torque = ecb.torque_at_full_nm(omega, current_a, full_current_a);
     let omega_dot = (force * r - torque) / inertia;
     let pull = road.normal_load_n * slope.max(0.0) * r / inertia;
     let (ds_domega, ds_dv) = if r * omega > v && r * omega >= floor_mps {
