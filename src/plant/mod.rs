@@ -221,9 +221,8 @@ impl Plant {
         let r = v.wheel_radius_m;
         let full = self.ecb.full_current_a();
         // What drives each coil is the same in every substep of the step.
-        let (live, duty) = (self.coil_live, inputs.duty);
-        let coil_target = Wheel::ALL.map(|w| duty[w].clamp(0.0, 1.0) * full * live[w]);
-        let coil_keep = Wheel::ALL.map(|w| coil_decay * live[w]);
+        let coil_target = Wheel::ALL.map(|w| inputs.duty[w].clamp(0.0, 1.0) * full * self.coil_live[w]);
+        let coil_keep = Wheel::ALL.map(|w| coil_decay * self.coil_live[w]);
         // The peak friction of the surface under each wheel in the last
         // substep that moved (the road works it out once per segment).
         let mut last_peak = [None; 4];
@@ -287,10 +286,8 @@ impl Plant {
                 t.accel_mps2 = 0.0;
             }
         }
-        for (i, w) in Wheel::ALL.into_iter().enumerate() {
-            if let Some(peak_mu) = last_peak[i] {
-                self.truth.peak_mu[w] = peak_mu;
-            }
+        for (w, peak_mu) in Wheel::ALL.into_iter().zip(last_peak) {
+            self.truth.peak_mu[w] = peak_mu.unwrap_or(self.truth.peak_mu[w]);
         }
         self.read_sensors(inputs.pedal)
     }
