@@ -22,8 +22,8 @@
 #     exactly; the controller received every sensor frame the plant sent
 #     (3 per plant cycle) plus the injected ones, less at most 3 still queued
 #     when the plant finished; the plant received every frame the controller
-#     sent, less at most 6 (the final safe frames, sent after the plant
-#     stopped reading). In a flap stop the frames in flight when the link
+#     sent (those that came after its last tick counted as bench drains
+#     them, `frames_after_stop`), less at most 6. In a flap stop the frames in flight when the link
 #     went down are lost by design: counted, reported, and bounded by 3 per
 #     ms of the outage (as timed, execs included) plus 150 (the 50 ms
 #     recovery at 3 frames/ms); the controller's count is an estimate there;
@@ -208,7 +208,8 @@ while ((SECONDS - start < secs)); do
   fi
   read -r stopped dist cyc sp sc dp dc rp rc_ rej dec impl fast ldp ldc rop roc miss stall < <(jq -r '.hil as $h |
     [.stopped, (.stopping_distance_m * 10 | round / 10), $h.plant.cycles, $h.plant.frames_sent, $h.controller.frames_sent,
-     $h.plant.tx_dropped, $h.controller.tx_dropped, $h.plant.frames_received, $h.controller.frames_received,
+     $h.plant.tx_dropped, $h.controller.tx_dropped, $h.plant.frames_received + ($h.plant.frames_after_stop // 0),
+     $h.controller.frames_received,
      $h.controller.rejected_e2e, $h.controller.decode_errors, ($h.controller.implausible | add),
      ($h.controller.too_fast | add), $h.plant.link_down_events, $h.controller.link_down_events,
      $h.plant.reopens, $h.controller.reopens,

@@ -198,6 +198,13 @@ pub struct NodeRunStats {
     /// Controller: ticks with any fault flag.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub degraded_ticks: Option<u64>,
+    /// Plant in `bench`: frames on its receive identifiers that reached its
+    /// socket after its loop had ended (the controller's ticks until it saw
+    /// the stop, and its final safe frames), drained once the controller's
+    /// thread had finished. Counted, not processed: with `frames_received`
+    /// they account for every frame the controller sent.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub frames_after_stop: Option<u64>,
     /// Controller: frames dropped as implausible, per input (speeds,
     /// currents, chassis); plant: duty frames out of range.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -249,6 +256,9 @@ impl NodeRunStats {
         if !self.error_classes.is_empty() {
             let classes: Vec<String> = self.error_classes.iter().map(|(c, n)| format!("{c} {n}")).collect();
             s += &format!("  error frames by class {}\n", classes.join(", "));
+        }
+        if let Some(n) = self.frames_after_stop {
+            s += &format!("  after the stop        {n} frames drained, not processed\n");
         }
         if let (Some(t), Some(d)) = (self.sensor_timeouts, self.degraded_ticks) {
             s += &format!(

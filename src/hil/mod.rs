@@ -118,6 +118,20 @@ fn check_plant_rate(rt: &RtOptions) -> Result<(), RunError> {
     }
 }
 
+/// Frames waiting in a node's socket once its loop has ended, read and
+/// counted (at most [`DRAIN_MAX`]: a third node may still be sending).
+fn drain<B: CanBus>(bus: &mut B) -> u64 {
+    let mut n = 0;
+    while n < DRAIN_MAX && matches!(bus.try_recv(), Ok(Some(_))) {
+        n += 1;
+    }
+    n
+}
+
+/// Most frames [`drain`] reads: far more than a socket's receive buffer
+/// holds.
+const DRAIN_MAX: u64 = 100_000;
+
 fn join<T>(h: std::thread::JoinHandle<T>, what: &'static str) -> Result<T, RunError> {
     h.join().map_err(|_| RunError::Panicked(what))
 }
@@ -306,14 +320,17 @@ pub async fn run_bench<B: CanBus + Send + 'static>(
     let cmon = tokio::spawn(runner::monitor(c.rings, c.done));
     let hp = runner::monitor(p.rings, p.done).await;
     let hc = cmon.await.map_err(|_| RunError::Panicked("controller monitor"))?;
-    let pf = join(p.thread, "plant")?;
+    let mut pf = join(p.thread, "plant")?;
     let cf = join(c.thread, "controller")?;
+    // The plant's socket is still open: what the controller sent after the
+    // plant's last tick waits in it.
+    let after_stop = drain(&mut pf.bus);
     let frames = FrameCounts::of(&pf.node.node.stats, &cf.node.node.stats);
     let label = cfg.controller.abs.kind.name();
     let wall = started.elapsed().as_secs_f64();
     let mut report = Report::from_trace(sc, label, cfg, &pf.node.trace, frames, seed, wall);
-    let summary =
-        HilSummary { plant: plant_stats(&plant_o, &pf, &hp), controller: Some(controller_stats(o, &cf, &hc)) };
+    let plant = NodeRunStats { frames_after_stop: Some(after_stop), ..plant_stats(&plant_o, &pf, &hp) };
+    let summary = HilSummary { plant, controller: Some(controller_stats(o, &cf, &hc)) };
     report.hil = Some(summary);
     Ok(HilRun { report, trace: pf.node.trace })
 }
