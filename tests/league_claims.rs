@@ -3,7 +3,8 @@
 //! reduced` prints them (the CI run of the league). The full matrix is in
 //! docs/RESULTS.md. Claims that do not hold yet (issue 7, open) are named
 //! where they are left out: the ice/dry washboard's locks, and
-//! `smc-adaptive`'s 1.03 of the ideal.
+//! `smc-adaptive`'s 1.03 of the ideal (on dry cobblestone it beats `smc`
+//! but is not yet there).
 
 use std::collections::HashMap;
 use std::process::Command;
@@ -39,6 +40,21 @@ fn the_league_claims_hold_on_the_reduced_matrix() {
     for case in &cases {
         let smc = &rows[&(case.clone(), "smc".to_string())];
         let sign = &rows[&(case.clone(), "smc-sign".to_string())];
+        let adaptive = &rows[&(case.clone(), "smc-adaptive".to_string())];
+        if !case.starts_with("pedal30") {
+            // The adaptive target lets no brake go without cause either.
+            let release = num(adaptive, "longest_release_s");
+            assert!(release <= 0.15, "{case}: smc-adaptive release {release}");
+        }
+        if !case.starts_with("pedal30") && !case.starts_with("robust") {
+            // Seeking the peak never costs more than 1 % against the fixed target.
+            let (a, s) = (num(adaptive, "ratio"), num(smc, "ratio"));
+            assert!(a <= s * 1.01, "{case}: smc-adaptive {a} smc {s}");
+            if case == "dry-cobblestone-100" || case == "snow-50" {
+                // Where the peak is far from 0.2 (0.40, 0.06), it finds it.
+                assert!(a < s, "{case}: smc-adaptive {a} does not beat smc {s}");
+            }
+        }
         if case.starts_with("pedal30") {
             // A light pedal with three times the noise never triggers ABS.
             assert_eq!(num(smc, "abs_active_s"), 0.0, "{case}: ABS on a 30 % pedal");

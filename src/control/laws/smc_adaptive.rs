@@ -10,6 +10,7 @@
 //!
 //!   d kappa_th / dt = gain (clamp(dmu/dkappa, -slope_limit, slope_limit) - bias)
 //!   kappa_th in [min_target, max_target]
+//!   slip target = clamp(kappa_th + dither_amplitude sin(2 pi dither_hz t))
 //!
 //! This is gradient-ascent extremum seeking. On the rising flank the slope
 //! is positive and the target climbs; past the peak it is negative and the
@@ -22,13 +23,28 @@
 //! re-entering on the same surface starts from what it learned, and after
 //! a mu jump it follows the new slope.
 //!
-//! Failure modes (docs/models.md section 5): with no slip motion the slope
-//! is unknown and the target stays where it is; a biased friction
-//! observation (a torque map error) biases the slope by as much; a surface
-//! that changes faster than the estimate's memory (a washboard of 1 m
-//! strips at 100 km/h) gives an average slope, and the target hunts between
-//! the two peaks. The target bounds keep a wrong estimate from releasing a
-//! wheel (the lower bound) or locking it (the upper).
+//! Two additions make it usable off a single surface:
+//!
+//! - **A probe.** A slip held still gives no slope (the estimator needs the
+//!   slip to move), so the target gets a small sine, `dither_amplitude` at
+//!   `dither_hz`, the perturbation of classical extremum seeking. It costs
+//!   a little friction where the target already sits at the peak (wet
+//!   jennite about 1 %) and finds the peak on snow (0.06) and dry
+//!   cobblestone (0.40) in the time a stop lasts.
+//! - **A restart on a new surface.** When the friction estimate leaves its
+//!   0.1 s average by more than `jump_ratio` of it, what the target learned
+//!   belongs to the old surface: it restarts from `abs.target_slip` and
+//!   holds for `settle_s` while the estimate settles. Without it a target
+//!   learned on dry asphalt was carried onto ice or wet jennite, and on a
+//!   washboard the average slope of two surfaces pulled it to its lower
+//!   bound (1.35-1.64 of the ideal against `smc`'s 1.03-1.24).
+//!
+//! Failure modes (docs/models.md section 5): a biased friction observation
+//! (a torque map error) biases the slope by as much; a surface that changes
+//! faster than the estimate's memory restarts the target on every strip, so
+//! that on a washboard the law is `smc` with its fixed target. The target
+//! bounds keep a wrong estimate from releasing a wheel (the lower bound) or
+//! locking it (the upper).
 
 use super::smc::{gated_entry, smc_torque_to, Moded, TorqueState};
 use super::{AbsParams, WheelState};
@@ -42,6 +58,10 @@ pub const RANGES: &[Range] = &[
     Range::above("controller.abs.smc_adaptive.slope_limit", 0.0, 100.0, ""),
     Range::closed("controller.abs.smc_adaptive.min_target", 0.01, 1.0, ""),
     Range::closed("controller.abs.smc_adaptive.max_target", 0.01, 1.0, ""),
+    Range::closed("controller.abs.smc_adaptive.jump_ratio", 0.0, 10.0, ""),
+    Range::closed("controller.abs.smc_adaptive.settle_s", 0.0, 10.0, "s"),
+    Range::closed("controller.abs.smc_adaptive.dither_amplitude", 0.0, 0.2, ""),
+    Range::closed("controller.abs.smc_adaptive.dither_hz", 0.0, 100.0, "Hz"),
 ];
 
 /// Calibration of `smc-adaptive` (`[controller.abs.smc_adaptive]`).
@@ -58,11 +78,33 @@ pub struct SmcAdaptiveParams {
     pub min_target: f64,
     /// Highest target slip.
     pub max_target: f64,
+    /// A change of the friction estimate by more than this fraction of its
+    /// 0.1 s average is a new surface: the target restarts from
+    /// `abs.target_slip` (0 turns this off).
+    pub jump_ratio: f64,
+    /// After such a jump the target holds for this long while the
+    /// friction estimate settles.
+    pub settle_s: f64,
+    /// Amplitude of the sine added to the slip target, which keeps the slip
+    /// moving so that the slope can be measured (0 turns it off).
+    pub dither_amplitude: f64,
+    /// Its frequency.
+    pub dither_hz: f64,
 }
 
 impl Default for SmcAdaptiveParams {
     fn default() -> Self {
-        Self { gain: 0.1, bias: 0.3, slope_limit: 2.0, min_target: 0.05, max_target: 0.45 }
+        Self {
+            gain: 0.1,
+            bias: 0.3,
+            slope_limit: 2.0,
+            min_target: 0.05,
+            max_target: 0.45,
+            jump_ratio: 0.3,
+            settle_s: 0.1,
+            dither_amplitude: 0.02,
+            dither_hz: 3.0,
+        }
     }
 }
 
@@ -73,11 +115,17 @@ pub struct Adaptive {
     target: Option<f64>,
     /// Out of ABS mode this step (set by `follow`): the target is kept.
     idle: bool,
+    /// The friction estimate, filtered slower: a jump is a departure from it.
+    mu_ref: Option<f64>,
+    /// Time left before the target adapts again after a jump.
+    settle_s: f64,
+    /// Phase of the probing dither, in cycles.
+    phase: f64,
 }
 
 impl Default for Adaptive {
     fn default() -> Self {
-        Self { target: None, idle: true }
+        Self { target: None, idle: true, mu_ref: None, settle_s: 0.0, phase: 0.0 }
     }
 }
 
@@ -85,6 +133,25 @@ impl Adaptive {
     /// The present slip target, if the law has run.
     pub fn target(&self) -> Option<f64> {
         self.target
+    }
+}
+
+/// Time constant of the reference a friction jump is measured against.
+pub const MU_REF_TAU_S: f64 = 0.1;
+/// Floor of that reference in the jump test (ice's friction is 0.05).
+const MU_REF_FLOOR: f64 = 0.05;
+
+impl Adaptive {
+    /// Whether the friction estimate `mu` has left its slower reference by
+    /// more than `jump_ratio` of it (a mu jump, or the next strip of a
+    /// washboard); the reference restarts from `mu` when it has, and
+    /// follows it with [`MU_REF_TAU_S`] when it has not.
+    fn surface_changed(&mut self, c: &SmcAdaptiveParams, mu: f64, dt_s: f64) -> bool {
+        let reference = self.mu_ref.unwrap_or(mu);
+        let jumped = c.jump_ratio > 0.0 && (mu - reference).abs() > c.jump_ratio * reference.max(MU_REF_FLOOR);
+        let k = (dt_s / MU_REF_TAU_S).min(1.0);
+        self.mu_ref = Some(if jumped { mu } else { reference + k * (mu - reference) });
+        jumped
     }
 }
 
@@ -97,7 +164,13 @@ impl TorqueState for Adaptive {
         let c = &p.smc_adaptive;
         let (lo, hi) = (c.min_target.min(c.max_target), c.max_target.max(c.min_target));
         let mut target = self.target.unwrap_or(p.target_slip).clamp(lo, hi);
-        if !self.idle {
+        if self.surface_changed(c, w.mu, dt_s) {
+            // What was learned about the peak belongs to the old surface.
+            target = p.target_slip.clamp(lo, hi);
+            self.settle_s = c.settle_s;
+        }
+        self.settle_s = (self.settle_s - dt_s).max(0.0);
+        if !self.idle && self.settle_s <= 0.0 {
             if let Some(slope) = w.friction_slope {
                 let push = slope.clamp(-c.slope_limit, c.slope_limit) - c.bias;
                 target = (target + dt_s * c.gain * push).clamp(lo, hi);
@@ -105,7 +178,10 @@ impl TorqueState for Adaptive {
         }
         self.idle = false;
         self.target = Some(target);
-        smc_torque_to(p, w, target)
+        // The probe: a slip held still gives no slope to climb on.
+        self.phase = (self.phase + dt_s * c.dither_hz).fract();
+        let probe = c.dither_amplitude * (std::f64::consts::TAU * self.phase).sin();
+        smc_torque_to(p, w, (target + probe).clamp(lo, hi))
     }
 
     fn entry(&self, p: &AbsParams, w: &WheelState, nm: f64, unlimited_nm: f64) -> bool {
@@ -163,5 +239,55 @@ mod tests {
         }
         assert!(!law.active());
         assert_eq!(law.state.target(), Some(p.target_slip));
+    }
+
+    #[test]
+    fn a_friction_jump_restarts_the_target_from_the_fixed_one_and_holds_it_to_settle() {
+        let p = AbsParams::default();
+        let c = &p.smc_adaptive;
+        let mut law = law();
+        let mut w = test_wheel(0.3);
+        w.friction_slope = Some(1.0);
+        for _ in 0..500 {
+            law.step(&p, &w, 1e-3);
+        }
+        let learned = law.state.target().unwrap();
+        assert!(learned > p.target_slip + 0.03, "climbed on the rising flank: {learned}");
+        // A smaller change than jump_ratio is the same surface.
+        w.mu *= 1.0 - 0.5 * c.jump_ratio;
+        law.step(&p, &w, 1e-3);
+        assert!(law.state.target().unwrap() > learned, "kept and still climbing");
+        // The friction halves (onto wet jennite, the next washboard strip).
+        w.mu *= 0.5;
+        law.step(&p, &w, 1e-3);
+        assert_eq!(law.state.target(), Some(p.target_slip), "restarted");
+        let settle_steps = (c.settle_s / 1e-3) as usize;
+        for _ in 0..settle_steps - 2 {
+            law.step(&p, &w, 1e-3);
+        }
+        assert_eq!(law.state.target(), Some(p.target_slip), "held while the estimate settles");
+        for _ in 0..100 {
+            law.step(&p, &w, 1e-3);
+        }
+        assert!(law.state.target().unwrap() > p.target_slip, "adapting again on the new surface");
+    }
+
+    #[test]
+    fn the_dither_swings_the_command_between_the_targets_either_side() {
+        let p = AbsParams::default();
+        let c = &p.smc_adaptive;
+        let mut law = law();
+        // No slope yet: the target stays, only the probe moves the command.
+        let w = test_wheel(0.3);
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for _ in 0..(1.0 / c.dither_hz / 1e-3) as usize {
+            let nm = law.state.step(&p, &w, 0.0, 1e-3);
+            (lo, hi) = (lo.min(nm), hi.max(nm));
+        }
+        let below = smc_torque_to(&p, &w, p.target_slip - c.dither_amplitude);
+        let above = smc_torque_to(&p, &w, p.target_slip + c.dither_amplitude);
+        assert!((lo - below).abs() < 0.01 * below.abs().max(1.0), "{lo} vs {below}");
+        assert!((hi - above).abs() < 0.01 * above.abs().max(1.0), "{hi} vs {above}");
+        assert!(hi - lo > 1.0, "the probe moves the command: {lo}..{hi} N m");
     }
 }
