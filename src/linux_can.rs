@@ -137,8 +137,23 @@ fn open_socket(iface: &str, filter: &[u8]) -> Result<CanFdSocket, (Option<&'stat
     opt("receive filter", sock.set_socket_option_bytes(libc::SOL_CAN_RAW, libc::CAN_RAW_FILTER, filter))?;
     opt("error filter", sock.set_error_filter_accept_all())?;
     opt("receive timestamps", sock.set_recv_timestamp(true))?;
+    // Best effort, and no error: without CAP_NET_ADMIN the kernel caps
+    // SO_RCVBUF at net.core.rmem_max, and the default buffer still works;
+    // it only holds less of a stall.
+    let want = NODE_RCVBUF_BYTES;
+    if sock.set_socket_option_int(libc::SOL_SOCKET, libc::SO_RCVBUFFORCE, want).is_err() {
+        let _ = sock.set_socket_option_int(libc::SOL_SOCKET, libc::SO_RCVBUF, want);
+    }
     Ok(sock)
 }
+
+/// The receive buffer a node's socket asks for: 4 MiB, which the kernel
+/// doubles for its bookkeeping and fills at about 1 KiB per frame, so about
+/// 8,000 frames, 2.5 s of what a node receives at 1 kHz (3 frames a tick).
+/// The default (208 KiB, about 70 ms of it) overflowed when the QEMU guest
+/// of the CI soak stalled one node's thread for longer, and the oldest
+/// frames were lost (docs/reliability.md).
+pub const NODE_RCVBUF_BYTES: i32 = 4 << 20;
 
 fn link_gone(e: &io::Error) -> bool {
     matches!(e.raw_os_error(), Some(libc::ENETDOWN) | Some(libc::ENODEV) | Some(libc::ENXIO) | Some(libc::EBADF))

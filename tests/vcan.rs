@@ -982,3 +982,36 @@ fn a_random_flood_on_wheel_speeds_changes_the_stop_by_less_than_5_percent_and_lo
         }
     }
 }
+
+/// A node's socket holds a stall of a second and more: 2,000 frames sent
+/// while nobody reads (a node's thread stalled by the guest, as in the CI
+/// soak's pause stops) are all there when it reads again. The kernel's
+/// default receive buffer (208 KiB) keeps about 270 of them and drops the
+/// rest.
+#[test]
+fn a_node_socket_keeps_every_frame_of_a_long_stall() {
+    use abs_hil::bus::CanBus;
+    use abs_hil::can::CanFrame;
+    use abs_hil::linux_can::SocketCanBus;
+    use embedded_can::{Frame, StandardId};
+    require_vcan();
+    const ID: u16 = 0x5A5;
+    const N: u32 = 2000;
+    let mut reader = SocketCanBus::open(IFACE, &[u32::from(ID)]).unwrap();
+    let mut writer = SocketCanBus::open(IFACE, &[0x7FF]).unwrap();
+    let id = StandardId::new(ID).unwrap();
+    for k in 0..N {
+        writer.send(&CanFrame::from_parts(id, &k.to_le_bytes()).unwrap()).unwrap();
+    }
+    let mut next = 0_u32;
+    while let Some(rx) = reader.try_recv().unwrap() {
+        let data = rx.frame.data();
+        assert_eq!(
+            u32::from_le_bytes(data[..4].try_into().unwrap()),
+            next,
+            "frames out of order or lost before {next}"
+        );
+        next += 1;
+    }
+    assert_eq!(next, N, "the socket kept {next} of {N} frames sent while it was not read");
+}
