@@ -8,7 +8,8 @@
 //! [`crate::control::observer::SlopeEstimator`]: least squares over the
 //! last 30 ms of slip against the friction of the torque balance):
 //!
-//!   d kappa_th / dt = gain (clamp(dmu/dkappa, -slope_limit, slope_limit) - bias)
+//!   push = clamp(dmu/dkappa, -slope_limit, slope_limit) - bias
+//!   d kappa_th / dt = (climb_gain if push > 0, else gain) push
 //!   kappa_th in [min_target, max_target]
 //!   slip target = clamp(kappa_th + dither_amplitude sin(2 pi dither_hz t))
 //!
@@ -54,6 +55,7 @@ use serde::{Deserialize, Serialize};
 /// The documented ranges of this law's calibration (checked at load).
 pub const RANGES: &[Range] = &[
     Range::closed("controller.abs.smc_adaptive.gain", 0.0, 10.0, "1/s"),
+    Range::closed("controller.abs.smc_adaptive.climb_gain", 0.0, 10.0, "1/s"),
     Range::closed("controller.abs.smc_adaptive.bias", -1.0, 5.0, ""),
     Range::above("controller.abs.smc_adaptive.slope_limit", 0.0, 100.0, ""),
     Range::closed("controller.abs.smc_adaptive.min_target", 0.01, 1.0, ""),
@@ -68,8 +70,12 @@ pub const RANGES: &[Range] = &[
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SmcAdaptiveParams {
-    /// Rate of the target per unit of friction slope, 1/s.
+    /// Rate of the target per unit of friction slope, 1/s, while it falls
+    /// (the slope below `bias`: at or past the peak).
     pub gain: f64,
+    /// The same while it climbs (the slope above `bias`: on the rising
+    /// flank, where more slip gives more friction).
+    pub climb_gain: f64,
     /// Friction slope the target settles at (just short of the peak).
     pub bias: f64,
     /// The measured slope is clamped to +/- this before it moves the target.
@@ -96,6 +102,7 @@ impl Default for SmcAdaptiveParams {
     fn default() -> Self {
         Self {
             gain: 0.1,
+            climb_gain: 0.2,
             bias: 0.3,
             slope_limit: 2.0,
             min_target: 0.05,
@@ -173,7 +180,8 @@ impl TorqueState for Adaptive {
         if !self.idle && self.settle_s <= 0.0 {
             if let Some(slope) = w.friction_slope {
                 let push = slope.clamp(-c.slope_limit, c.slope_limit) - c.bias;
-                target = (target + dt_s * c.gain * push).clamp(lo, hi);
+                let gain = if push > 0.0 { c.climb_gain } else { c.gain };
+                target = (target + dt_s * gain * push).clamp(lo, hi);
             }
         }
         self.idle = false;
@@ -216,9 +224,9 @@ mod tests {
         let p = AbsParams::default();
         let c = &p.smc_adaptive;
         // Rising flank (slope 1, an unstable entry needs a slip past 0.25):
-        // after 0.5 s the target has climbed by gain (1 - bias) 0.5.
+        // after 0.5 s the target has climbed by climb_gain (1 - bias) 0.5.
         let up = run(1.0, 0.3, 500);
-        let expect = p.target_slip + c.gain * (1.0 - c.bias) * 0.499;
+        let expect = p.target_slip + c.climb_gain * (1.0 - c.bias) * 0.499;
         assert!((up - expect).abs() < 2e-3, "{up} vs {expect}");
         // Past the peak the target falls, down to its lower bound at most.
         let down = run(-1.0, 0.3, 500);
