@@ -33,6 +33,15 @@ pub trait CanBus {
     fn send(&mut self, frame: &CanFrame) -> Result<(), Self::Error>;
     /// The next received frame, if one is waiting (never blocks).
     fn try_recv(&mut self) -> Result<Option<Received>, Self::Error>;
+    /// Blocks until a frame may be waiting or CLOCK_MONOTONIC reads
+    /// `until_ns`, whichever comes first: `true` when the bus woke it (then
+    /// [`Self::try_recv`] may still find nothing), `false` at the time limit
+    /// or when the bus cannot wait (then the caller sleeps to `until_ns`
+    /// itself). The default cannot wait.
+    fn wait_readable(&mut self, until_ns: u64) -> bool {
+        let _ = until_ns;
+        false
+    }
     /// The endpoint's socket counts (all zero for a bus that keeps none).
     fn counters(&self) -> SocketStats {
         SocketStats::default()

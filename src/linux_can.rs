@@ -23,6 +23,7 @@ use crate::linux_can_link::LinkEvents;
 use crate::stats::SocketStats;
 use socketcan::{CanAddr, CanAnyFrame, CanDataFrame, CanFdFrame, CanFdSocket, EmbeddedFrame, Socket, SocketOptions};
 use std::io;
+use std::os::fd::AsRawFd;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 /// Why a socket could not be opened.
@@ -349,6 +350,10 @@ impl CanBus for SocketCanBus {
                 }
             }
         }
+    }
+
+    fn wait_readable(&mut self, until_ns: u64) -> bool {
+        self.sock.as_ref().is_some_and(|sock| crate::rt::wait_readable_until(sock.as_raw_fd(), until_ns))
     }
 
     fn try_recv(&mut self) -> Result<Option<Received>, Self::Error> {

@@ -583,6 +583,26 @@ impl ControllerNode {
         Some(decoded)
     }
 
+    /// Whether every input sent once per tick period (1 ms) has given an
+    /// accepted frame in tick `now`: the inputs this period's step waits
+    /// for. False when no input is that fast (then nothing is waited for).
+    /// A frame rejected by its checks does not count: its tick runs at the
+    /// deadline with the last good values, as without a trigger.
+    pub fn period_inputs_in(&self, now: Tick) -> bool {
+        let t = Some(now.time());
+        let last = [self.speeds.0.last, self.currents.0.last, self.chassis.0.last];
+        let mut waited = false;
+        for (cycle, last) in self.input_cycles.iter().zip(last) {
+            if *cycle <= now.period {
+                waited = true;
+                if last != t {
+                    return false;
+                }
+            }
+        }
+        waited
+    }
+
     /// Whether each input (speeds, currents, chassis) is within its timeout.
     fn fresh(&self, now: Tick) -> [bool; 3] {
         let to = self.timeouts;

@@ -106,6 +106,28 @@ pub fn monotonic_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+/// Blocks until `fd` is readable (or reports an error or a hang-up) or
+/// CLOCK_MONOTONIC reads `until_ns`, whichever comes first (`ppoll`):
+/// `true` when the descriptor woke it or a signal did (the caller looks
+/// and waits again), `false` at the time limit, when it has passed, or if
+/// `ppoll` fails (which it cannot with these arguments: then the caller
+/// sleeps instead of spinning). Nothing is allocated.
+pub fn wait_readable_until(fd: std::os::fd::RawFd, until_ns: u64) -> bool {
+    let left_ns = until_ns.saturating_sub(monotonic_ns());
+    if left_ns == 0 {
+        return false;
+    }
+    let timeout = libc::timespec {
+        tv_sec: (left_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (left_ns % 1_000_000_000) as libc::c_long,
+    };
+    let mut pfd = libc::pollfd { fd, events: libc::POLLIN, revents: 0 };
+    // SAFETY: one valid, writable pollfd; a valid relative timeout; a null
+    // signal mask keeps the thread's own.
+    let rc = unsafe { libc::ppoll(&mut pfd, 1, &timeout, std::ptr::null()) };
+    rc > 0 || (rc < 0 && std::io::Error::last_os_error().kind() == std::io::ErrorKind::Interrupted)
+}
+
 /// Sleeps until CLOCK_MONOTONIC reads `deadline_ns` (at once if it has
 /// passed): an absolute deadline, so no error accumulates over a schedule.
 pub fn sleep_until_ns(deadline_ns: u64) {
@@ -353,6 +375,20 @@ mod tests {
         }
         assert_eq!(n, 50);
         assert_eq!(report.lateness_dropped, 0);
+    }
+
+    #[test]
+    fn a_wait_on_a_descriptor_ends_on_its_data_or_at_the_time_limit() {
+        use std::os::fd::AsRawFd;
+        let (a, b) = std::os::unix::net::UnixDatagram::pair().unwrap();
+        // Nothing to read: the limit ends it (already passed, or 2 ms on).
+        assert!(!wait_readable_until(b.as_raw_fd(), 0));
+        let until = monotonic_ns() + 2_000_000;
+        assert!(!wait_readable_until(b.as_raw_fd(), until));
+        assert!(monotonic_ns() >= until);
+        // A datagram waiting: readable, whatever the limit.
+        a.send(&[1]).unwrap();
+        assert!(wait_readable_until(b.as_raw_fd(), u64::MAX));
     }
 
     #[test]

@@ -198,6 +198,10 @@ pub struct NodeRunStats {
     /// Controller: ticks with any fault flag.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub degraded_ticks: Option<u64>,
+    /// Controller: ticks that ran with every 1 ms input of their period in
+    /// (on their arrival, with the input trigger), of `cycles`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ticks_with_inputs: Option<u64>,
     /// Plant in `bench`: frames on its receive identifiers that reached its
     /// socket after its loop had ended (the controller's ticks until it saw
     /// the stop, and its final safe frames), drained once the controller's
@@ -248,6 +252,10 @@ impl NodeRunStats {
         );
         if let Some(l) = &self.sensor_to_duty_latency {
             s += &format!("  sensor->duty latency  {}\n", p(l));
+        }
+        if let Some(n) = self.ticks_with_inputs {
+            let pct = 100.0 * n as f64 / self.cycles.max(1) as f64;
+            s += &format!("  inputs in time        {n} ticks ({pct:.1} %) ran with their period's sensor frames in\n");
         }
         s += &format!(
             "  frames                {} received, {} sent, {} rejected by E2E, {} undecodable\n  socket                {} ENOBUFS retries, {} dropped, {} error frames, {} link-down, {} reopens\n",

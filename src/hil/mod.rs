@@ -172,6 +172,7 @@ fn controller_stats<B: CanBus>(o: &NodeOptions, f: &Finished<ControllerRt, B>, h
         sensor_to_duty_latency: Some(h.latency.percentiles()),
         sensor_timeouts: Some(node.sensor_timeouts),
         degraded_ticks: Some(node.degraded_ticks),
+        ticks_with_inputs: Some(f.node.ticks_with_inputs),
         implausible: Some(node.implausible),
         too_fast: Some(node.too_fast),
         counter_anomalies: Some(node.counter_anomalies),

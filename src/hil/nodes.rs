@@ -14,9 +14,13 @@ use crate::trace::Trace;
 use crate::wheel::{Wheel, Wheels};
 use std::time::Duration;
 
-/// How long after the median arrival of the plant's sensor frames the
-/// controller's phase-locked tick wakes ([`super::runner::PhaseLock`]).
-pub const SENSOR_PHASE_MARGIN: Duration = Duration::from_micros(30);
+/// The controller's input window: it wakes this long before each
+/// deadline and ticks as soon as the period's sensor frames are in
+/// ([`super::runner::run_triggered_tick`]), or at the deadline. The phase
+/// lock ([`super::runner::PhaseLock`]) keeps the median arrival in the
+/// middle of it, so that a frame up to a quarter period early or late
+/// still starts its tick on arrival.
+pub const SENSOR_WINDOW: Duration = Duration::from_micros(500);
 
 /// The controller node on the runner.
 #[derive(Debug)]
@@ -25,22 +29,35 @@ pub struct ControllerRt {
     pub node: ControllerNode,
     fresh_sensor: bool,
     phase_lock: Option<Duration>,
+    window: Option<Duration>,
     sync_timestamp: Option<Duration>,
+    /// Ticks that ran with every 1 ms input of their period in
+    /// ([`ControllerNode::period_inputs_in`]).
+    pub ticks_with_inputs: u64,
 }
 
 impl ControllerRt {
-    /// Wraps a controller node whose tick is phase-locked to the sensor
-    /// frames: it wakes [`SENSOR_PHASE_MARGIN`] after their median arrival,
-    /// so that a sensor frame waits that long for its answer instead of
-    /// anywhere up to a period.
+    /// Wraps a controller node whose tick runs on the arrival of the
+    /// sensor frames, within a [`SENSOR_WINDOW`] phase-locked around their
+    /// median arrival: a sensor frame is answered as soon as its period's
+    /// frames are in, instead of at a deadline anywhere up to a period
+    /// later.
     pub fn new(node: ControllerNode) -> Self {
-        Self { node, fresh_sensor: false, phase_lock: Some(SENSOR_PHASE_MARGIN), sync_timestamp: None }
+        Self {
+            node,
+            fresh_sensor: false,
+            phase_lock: Some(SENSOR_WINDOW / 2),
+            window: Some(SENSOR_WINDOW),
+            sync_timestamp: None,
+            ticks_with_inputs: 0,
+        }
     }
 
     /// Wraps a controller node whose tick keeps the phase it started with
-    /// (the schedule before the phase lock; for comparison).
+    /// and runs at its deadlines (the schedule before the phase lock and
+    /// the input trigger; for comparison).
     pub fn free_running(node: ControllerNode) -> Self {
-        Self { phase_lock: None, ..Self::new(node) }
+        Self { phase_lock: None, window: None, ..Self::new(node) }
     }
 }
 
@@ -83,12 +100,21 @@ impl RtNode for ControllerRt {
     }
 
     fn tick(&mut self, now: Tick, out: &mut Outbox) -> Flow {
+        self.ticks_with_inputs += u64::from(self.node.period_inputs_in(now));
         self.node.tick(now, out);
         Flow::Continue
     }
 
     fn phase_lock(&self) -> Option<Duration> {
         self.phase_lock
+    }
+
+    fn trigger_window(&self) -> Option<Duration> {
+        self.window
+    }
+
+    fn inputs_complete(&self, now: Tick) -> bool {
+        self.node.period_inputs_in(now)
     }
 
     fn take_sync_timestamp(&mut self) -> Option<Duration> {
@@ -310,5 +336,53 @@ impl Snapshot for PlantSnapshot {
             self.duty_timeouts,
             self.rejected
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bus::{CanBus, VirtualBus};
+    use crate::config::Config;
+
+    #[test]
+    fn the_controllers_tick_waits_for_all_three_sensor_frames_of_its_period() {
+        let cfg = Config::default();
+        let sc = crate::scenario::builtin("wet-jennite").unwrap();
+        let mut plant = PlantNode::new(&cfg, &sc, 1);
+        let mut ctrl = ControllerRt::new(ControllerNode::new(&cfg));
+        assert_eq!(ctrl.trigger_window(), Some(SENSOR_WINDOW));
+        let bus = VirtualBus::new(0);
+        let (mut plant_port, mut ctrl_port) = (bus.port(), bus.port());
+        let mut out = Outbox::default();
+        for k in 0..8 {
+            let now = Tick::at_1khz(k);
+            plant.tick(now, &mut out);
+            for f in out.iter() {
+                plant_port.send(f).unwrap();
+            }
+            // Wheel speeds, currents, chassis: complete at the third only,
+            // and only for the tick that received them.
+            let mut complete = Vec::new();
+            while let Some(rx) = ctrl_port.try_recv().unwrap() {
+                ctrl.on_frame(&rx, now);
+                complete.push(ctrl.inputs_complete(now));
+            }
+            if k == 0 {
+                // The first frame of each input only starts its plausibility
+                // reference (and the plant's first tick sends its status
+                // too): nothing accepted, nothing to tick on.
+                assert!(!complete.iter().any(|c| *c), "{complete:?}");
+            } else {
+                assert_eq!(complete, [false, false, true], "tick {k}");
+            }
+            assert!(!ctrl.inputs_complete(Tick::at_1khz(k + 1)));
+            ctrl.tick(now, &mut out);
+            bus.advance_ms();
+        }
+        assert_eq!(ctrl.ticks_with_inputs, 7);
+        // Without the trigger the node says so, and the runner ticks it at
+        // its deadlines.
+        assert_eq!(ControllerRt::free_running(ControllerNode::new(&cfg)).trigger_window(), None);
     }
 }

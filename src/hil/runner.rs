@@ -45,6 +45,18 @@ pub trait RtNode: Send + 'static {
     fn phase_lock(&self) -> Option<Duration> {
         None
     }
+    /// Whether the node's tick runs on the arrival of its inputs: `Some(w)`
+    /// opens a window `w` before each deadline in which the runner waits on
+    /// the bus and ticks as soon as [`Self::inputs_complete`] says so, or
+    /// at the deadline ([`run_triggered_tick`]).
+    fn trigger_window(&self) -> Option<Duration> {
+        None
+    }
+    /// Whether the inputs that tick `now` waits for have all arrived.
+    fn inputs_complete(&self, now: Tick) -> bool {
+        let _ = now;
+        false
+    }
     /// The receive timestamp of the newest input frame drained this tick
     /// that the tick's phase is to follow (taken: once per tick), for
     /// [`PhaseLock`].
@@ -137,9 +149,20 @@ pub fn spawn<N: RtNode, B: CanBus + Send + 'static>(
         let mut out = Outbox::default();
         let never = AtomicBool::new(false);
         let mut lock = node.phase_lock().map(|margin| PhaseLock::new(opts.period_ns(), margin));
-        let lp = rt::run_loop_phased(&opts, &never, &mut lateness, |k, deadline| {
+        // The loop wakes at the window's opening; the tick's deadline is at
+        // its end (a window of a period or more would overlap the next one).
+        let window_ns = node
+            .trigger_window()
+            .map(|w| u64::try_from(w.as_nanos()).unwrap_or(u64::MAX))
+            .filter(|w| *w < opts.period_ns());
+        let lp = rt::run_loop_phased(&opts, &never, &mut lateness, |k, wake| {
             let stopping = stop.load(Ordering::Relaxed);
-            let flow = run_tick(&mut node, &mut bus, &mut out, &mut tx, Tick::new(k, period), stopping);
+            let now = Tick::new(k, period);
+            let deadline = wake + window_ns.unwrap_or(0);
+            let flow = match window_ns {
+                Some(_) if !stopping => run_triggered_tick(&mut node, &mut bus, &mut out, &mut tx, now, deadline),
+                _ => run_tick(&mut node, &mut bus, &mut out, &mut tx, now, stopping),
+            };
             let mut shift_ns = 0;
             if let (Some(lock), Some(ts)) = (lock.as_mut(), node.take_sync_timestamp()) {
                 // The frame's arrival on CLOCK_MONOTONIC: its age on the
@@ -181,6 +204,70 @@ pub fn run_tick<N: RtNode, B: CanBus>(
             _ => break,
         }
     }
+    finish_tick(node, bus, out, tx, now, stopping)
+}
+
+/// [`run_tick`] for a node with a [`RtNode::trigger_window`]: drains the
+/// bus into the node and, while the inputs it waits for are not all in,
+/// blocks on the bus ([`CanBus::wait_readable`]) until CLOCK_MONOTONIC
+/// reads `deadline_ns`; it ticks as soon as they are in, or at the
+/// deadline. Frames already waiting when it starts are all taken (a
+/// backlog behind a stall is caught up in one tick); a frame that arrives
+/// during the wait and completes the inputs is answered at once, without
+/// a further receive. At most [`MAX_RX_PER_TICK`] frames; nothing
+/// allocates. Returns the node's flow.
+pub fn run_triggered_tick<N: RtNode, B: CanBus>(
+    node: &mut N,
+    bus: &mut B,
+    out: &mut Outbox,
+    tx: &mut Senders<N::Snapshot>,
+    now: Tick,
+    deadline_ns: u64,
+) -> Flow {
+    await_inputs(node, bus, now, deadline_ns);
+    finish_tick(node, bus, out, tx, now, false)
+}
+
+fn await_inputs<N: RtNode, B: CanBus>(node: &mut N, bus: &mut B, now: Tick, deadline_ns: u64) {
+    let (mut drained, mut waited) = (0, false);
+    loop {
+        while drained < MAX_RX_PER_TICK {
+            match bus.try_recv() {
+                Ok(Some(rx)) => {
+                    node.on_frame(&rx, now);
+                    drained += 1;
+                    // A frame that came while the tick waited, and completes
+                    // its inputs: answered at once, without a receive to find
+                    // the bus empty. What waited before the window opened is
+                    // taken whole (frames queued behind a stall are caught up
+                    // in one tick, not one period's frames a tick).
+                    if waited && node.inputs_complete(now) {
+                        return;
+                    }
+                }
+                _ => break,
+            }
+        }
+        if drained >= MAX_RX_PER_TICK || node.inputs_complete(now) || rt::monotonic_ns() >= deadline_ns {
+            return;
+        }
+        waited = true;
+        if !bus.wait_readable(deadline_ns) {
+            // The time limit, or a bus that cannot wait: what came by the
+            // deadline is drained next time round, then the tick runs.
+            rt::sleep_until_ns(deadline_ns);
+        }
+    }
+}
+
+fn finish_tick<N: RtNode, B: CanBus>(
+    node: &mut N,
+    bus: &mut B,
+    out: &mut Outbox,
+    tx: &mut Senders<N::Snapshot>,
+    now: Tick,
+    stopping: bool,
+) -> Flow {
     let flow = if stopping {
         node.shutdown(out);
         Flow::Stop
@@ -317,6 +404,154 @@ mod tests {
             shift = lock.observe(d, d - P + offset_ns + jitter(i));
         }
         shift
+    }
+
+    /// A bus of queued frames whose wait never blocks (it reports the
+    /// queue), counting receive calls.
+    #[derive(Default)]
+    struct Queue {
+        frames: std::collections::VecDeque<Received>,
+        recv_calls: usize,
+        waits: usize,
+    }
+
+    impl CanBus for Queue {
+        type Error = std::io::Error;
+        fn send(&mut self, _frame: &crate::can::CanFrame) -> Result<(), Self::Error> {
+            Ok(())
+        }
+        fn try_recv(&mut self) -> Result<Option<Received>, Self::Error> {
+            self.recv_calls += 1;
+            Ok(self.frames.pop_front())
+        }
+        fn wait_readable(&mut self, _until_ns: u64) -> bool {
+            self.waits += 1;
+            !self.frames.is_empty()
+        }
+    }
+
+    #[derive(Debug, Clone, Copy)]
+    struct NoSnapshot;
+    impl Snapshot for NoSnapshot {
+        fn initial() -> Self {
+            NoSnapshot
+        }
+        fn log_changes(&self, _prev: &Self) {}
+        fn log_status(&self, _lateness: &NsHistogram) {}
+    }
+
+    /// Complete once it has seen `needed` frames in the tick; records the
+    /// frames seen before each tick.
+    struct Counting {
+        needed: usize,
+        seen: usize,
+        ticked_after: Vec<usize>,
+    }
+
+    impl RtNode for Counting {
+        type Snapshot = NoSnapshot;
+        fn on_frame(&mut self, _rx: &Received, _now: Tick) {
+            self.seen += 1;
+        }
+        fn tick(&mut self, _now: Tick, _out: &mut Outbox) -> Flow {
+            self.ticked_after.push(std::mem::take(&mut self.seen));
+            Flow::Continue
+        }
+        fn shutdown(&mut self, _out: &mut Outbox) {}
+        fn inputs_complete(&self, _now: Tick) -> bool {
+            self.seen >= self.needed
+        }
+        fn snapshot(&self, _now: Tick, _socket: SocketStats) -> NoSnapshot {
+            NoSnapshot
+        }
+    }
+
+    fn queue(n: usize) -> Queue {
+        let id = embedded_can::StandardId::new(0x100).unwrap();
+        let frame = crate::can::CanFrame::from_parts(id, &[0]).unwrap();
+        Queue { frames: (0..n).map(|_| Received { frame, timestamp: Duration::ZERO }).collect(), ..Queue::default() }
+    }
+
+    /// A [`Counting`] node with its outbox and rings, ticked through
+    /// [`run_triggered_tick`].
+    struct Harness {
+        node: Counting,
+        out: Outbox,
+        tx: Senders<NoSnapshot>,
+        _rings: Rings<NoSnapshot>,
+    }
+
+    impl Harness {
+        fn new(needed: usize) -> Self {
+            let (_l, tx, rings) = rings::<NoSnapshot>();
+            let node = Counting { needed, seen: 0, ticked_after: Vec::new() };
+            Self { node, out: Outbox::default(), tx, _rings: rings }
+        }
+
+        fn tick(&mut self, bus: &mut impl CanBus, k: u64, deadline_ns: u64) -> Vec<usize> {
+            run_triggered_tick(&mut self.node, bus, &mut self.out, &mut self.tx, Tick::at_1khz(k), deadline_ns);
+            self.node.ticked_after.clone()
+        }
+    }
+
+    #[test]
+    fn a_triggered_tick_runs_once_its_inputs_are_in_and_takes_a_backlog_whole() {
+        let mut h = Harness::new(3);
+        // Five frames waiting (a backlog: the inputs complete at the third):
+        // the tick takes all five and runs without waiting on the bus, far
+        // as its deadline is; one tick catches up what a stall queued.
+        let mut bus = queue(5);
+        let far = rt::monotonic_ns() + 60_000_000_000;
+        assert_eq!((h.tick(&mut bus, 0, far), bus.recv_calls, bus.waits), (vec![5], 6, 0));
+        // Two frames, the third to come: it waits on the bus (here a wait
+        // that returns at once and says so), and ticks at the deadline.
+        let mut bus = queue(2);
+        assert_eq!((h.tick(&mut bus, 1, rt::monotonic_ns() + 1_000_000), bus.waits), (vec![5, 2], 1));
+    }
+
+    /// A bus empty until the tick waits, then holding `n` frames.
+    struct Arriving(Queue, usize);
+
+    impl CanBus for Arriving {
+        type Error = std::io::Error;
+        fn send(&mut self, frame: &crate::can::CanFrame) -> Result<(), Self::Error> {
+            self.0.send(frame)
+        }
+        fn try_recv(&mut self) -> Result<Option<Received>, Self::Error> {
+            self.0.try_recv()
+        }
+        fn wait_readable(&mut self, _until_ns: u64) -> bool {
+            self.0.waits += 1;
+            self.0.frames.extend(queue(self.1).frames);
+            true
+        }
+    }
+
+    #[test]
+    fn a_frame_that_completes_the_inputs_during_the_wait_is_answered_without_another_receive() {
+        let mut h = Harness::new(3);
+        // Nothing at the window's opening; then five frames at once: the
+        // tick runs on the third (one receive found the bus empty, three
+        // took frames), and the other two wait for the next tick.
+        let mut bus = Arriving(Queue::default(), 5);
+        let ticked = h.tick(&mut bus, 0, u64::MAX);
+        assert_eq!((ticked, bus.0.recv_calls, bus.0.waits, bus.0.frames.len()), (vec![3], 4, 1, 2));
+    }
+
+    #[test]
+    fn a_triggered_tick_whose_inputs_never_come_runs_at_its_deadline_with_what_came() {
+        let mut h = Harness::new(10);
+        let mut bus = queue(4);
+        // A deadline 2 ms ahead: the bus has nothing more after four frames,
+        // its wait says so, the runner sleeps to the deadline and ticks.
+        let deadline = rt::monotonic_ns() + 2_000_000;
+        assert_eq!(h.tick(&mut bus, 0, deadline), vec![4]);
+        assert!(rt::monotonic_ns() >= deadline);
+        assert_eq!(bus.waits, 1);
+        // A bound on the frames one tick takes, complete or not.
+        h.node.needed = usize::MAX;
+        let mut flood = queue(MAX_RX_PER_TICK + 10);
+        assert_eq!(h.tick(&mut flood, 1, u64::MAX), vec![4, MAX_RX_PER_TICK]);
     }
 
     #[test]

@@ -1,4 +1,5 @@
-//! Both bench nodes driven tick by tick through `hil::runner::run_tick`,
+//! Both bench nodes driven tick by tick through `hil::runner::run_tick`
+//! (the controller, with its input trigger, through `run_triggered_tick`),
 //! the body of the real-time threads' loop, without its sleep: for the
 //! allocation tests (tests/alloc.rs in process, tests/vcan.rs on sockets).
 
@@ -42,9 +43,17 @@ impl<N: RtNode, B: CanBus> Driven<N, B> {
         Self { node, bus, out: Outbox::default(), tx, rings }
     }
 
-    /// Runs tick `k` as the real-time thread would.
+    /// Runs tick `k` as the real-time thread would: a node with an input
+    /// trigger through `run_triggered_tick` (its deadline already passed,
+    /// so it takes what waits and never blocks), any other through
+    /// `run_tick`.
     pub fn tick(&mut self, k: u64) {
-        runner::run_tick(&mut self.node, &mut self.bus, &mut self.out, &mut self.tx, Tick::at_1khz(k), false);
+        let now = Tick::at_1khz(k);
+        if self.node.trigger_window().is_some() {
+            runner::run_triggered_tick(&mut self.node, &mut self.bus, &mut self.out, &mut self.tx, now, 0);
+        } else {
+            runner::run_tick(&mut self.node, &mut self.bus, &mut self.out, &mut self.tx, now, false);
+        }
     }
 
     /// Empties the rings as the monitor would (outside the counted ticks).
