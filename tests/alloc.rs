@@ -69,3 +69,19 @@ fn a_socket_link_that_stays_down_is_retried_without_allocating() {
     let (p, c) = (plant.bus.stats, ctrl.bus.stats);
     assert!(!p.up && !c.up && p.tx == 0 && p.tx_dropped >= 3 * TICKS, "{p:?} {c:?}");
 }
+
+#[test]
+fn the_controllers_wait_for_its_inputs_allocates_nothing() {
+    // The controller's tick blocks on its socket for the sensor frames
+    // (`rt::wait_readable_until`, ppoll). A datagram waiting on a local
+    // socket makes every wait return at once, so the count covers the
+    // call itself 10,000 times without sleeping.
+    use std::os::fd::AsRawFd;
+    let (a, b) = std::os::unix::net::UnixDatagram::pair().unwrap();
+    a.send(&[1]).unwrap();
+    let fd = b.as_raw_fd();
+    assert!(abs_hil::rt::wait_readable_until(fd, u64::MAX));
+    let (n, woke) = allocations(|| (0..TICKS).filter(|_| abs_hil::rt::wait_readable_until(fd, u64::MAX)).count());
+    assert_eq!(n, 0, "{n} allocations in {TICKS} waits");
+    assert_eq!(woke as u64, TICKS, "a wait with a datagram waiting did not return readable");
+}
