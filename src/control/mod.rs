@@ -160,7 +160,6 @@ pub struct Controller {
     estimator: SpeedEstimator,
     observers: [FrictionObserver; 4],
     slopes: [SlopeEstimator; 4],
-    peak_slopes: [SlopeEstimator; 4],
     laws: [Box<dyn SlipLaw>; 4],
     drives: [EcbDriveController; 4],
     accel_filtered_mps2: f64,
@@ -242,7 +241,6 @@ impl Controller {
             estimator: SpeedEstimator::default(),
             observers: observers(&params.estimator),
             slopes: Default::default(),
-            peak_slopes: Default::default(),
             laws: [(); 4].map(|_| params.abs.kind.build()),
             drives: Default::default(),
             accel_filtered_mps2: 0.0,
@@ -269,7 +267,6 @@ impl Controller {
         self.estimator = SpeedEstimator::default();
         self.observers = observers(&self.params.estimator);
         self.slopes = Default::default();
-        self.peak_slopes = Default::default();
         for law in &mut self.laws {
             law.reset();
         }
@@ -370,11 +367,9 @@ impl Controller {
             out.mu_est[w] = observed;
             let matched_slip = self.observers[i].matched_slip(out.slip[w], dt_s);
             if out.driver_torque_nm[w] > 0.0 && inp.speed_ok[w] {
-                self.slopes[i].update(matched_slip, self.observers[i].matched_mu, dt_s);
-                self.peak_slopes[i].update(matched_slip, self.observers[i].slope_mu, dt_s);
+                self.slopes[i].update(matched_slip, self.observers[i].slope_mu, dt_s);
             } else {
                 self.slopes[i].reset();
-                self.peak_slopes[i].reset();
             }
             mu[w] = if p.abs.estimate_alpha && inp.speed_ok[w] {
                 observed
@@ -481,7 +476,6 @@ impl Controller {
             total_piecewise_force_n: f.total_piecewise_n,
             wheel_accel_radps2: self.observers[w as usize].omega_dot_radps2(),
             friction_slope: self.slopes[w as usize].slope(),
-            peak_slope: self.peak_slopes[w as usize].slope(),
             driver_nm: out.driver_torque_nm[w],
             available_nm: self.params.actuator.torque_map.max_torque_nm(inp.wheel_speed_radps[w]),
         }
