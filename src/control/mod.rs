@@ -226,11 +226,6 @@ const ACCEL_TAU_S: f64 = 0.02;
 /// Slip denominator floor (matches the plant's default).
 const SLIP_SPEED_FLOOR_MPS: f64 = 1.0;
 
-/// One friction observer per wheel, for the controller's tone wheels.
-fn observers(e: &EstimatorParams) -> [FrictionObserver; 4] {
-    [(); 4].map(|_| FrictionObserver::with_tone_wheel(e.tone_wheel_teeth))
-}
-
 impl Controller {
     /// A controller with these parameters (its vehicle model is
     /// `params.vehicle`); the slip law is `params.abs.kind`.
@@ -239,7 +234,7 @@ impl Controller {
             params: params.clone(),
             vehicle: params.vehicle.clone(),
             estimator: SpeedEstimator::default(),
-            observers: observers(&params.estimator),
+            observers: Default::default(),
             slopes: Default::default(),
             laws: [(); 4].map(|_| params.abs.kind.build()),
             drives: Default::default(),
@@ -265,7 +260,7 @@ impl Controller {
     /// tick may call it (a node re-arming after its inputs fell silent).
     pub fn reset(&mut self) {
         self.estimator = SpeedEstimator::default();
-        self.observers = observers(&self.params.estimator);
+        self.observers = Default::default();
         self.slopes = Default::default();
         for law in &mut self.laws {
             law.reset();
@@ -367,7 +362,7 @@ impl Controller {
             out.mu_est[w] = observed;
             let matched_slip = self.observers[i].matched_slip(out.slip[w], dt_s);
             if out.driver_torque_nm[w] > 0.0 && inp.speed_ok[w] {
-                self.slopes[i].update(matched_slip, self.observers[i].slope_mu, dt_s);
+                self.slopes[i].update(matched_slip, self.observers[i].matched_mu, dt_s);
             } else {
                 self.slopes[i].reset();
             }
