@@ -107,7 +107,7 @@ violations=()
 violate() { violations+=("$*"); echo "soak: VIOLATION: $*" >&2; }
 
 tx_packets() { local n; read -r n <"/sys/class/net/$iface/statistics/tx_packets"; echo "$n"; }
-kb() { local k v u; while read -r k v u; do [ "$k" = "$1:" ] && { echo "$v"; return; }; done <"/proc/$2/status" 2>/dev/null; echo 0; }
+kb() { local k v u; while read -r k v u; do [ "$k" = "$1:" ] && { echo "$v"; return; }; done 2>/dev/null <"/proc/$2/status"; echo 0; }
 
 # CRC-8-SAE-J1850 (poly 0x1D, init 0xFF, xorout 0xFF) over bytes given as
 # numbers: the E2E CRC of src/can/e2e.rs (data ID low, high, payload[1..]).
