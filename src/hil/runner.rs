@@ -198,12 +198,9 @@ pub fn run_tick<N: RtNode, B: CanBus>(
     now: Tick,
     stopping: bool,
 ) -> Flow {
-    for _ in 0..MAX_RX_PER_TICK {
-        match bus.try_recv() {
-            Ok(Some(rx)) => node.on_frame(&rx, now),
-            _ => break,
-        }
-    }
+    // A deadline already passed: what waits is taken (up to the bound),
+    // nothing is waited for.
+    await_inputs(node, bus, now, 0);
     finish_tick(node, bus, out, tx, now, stopping)
 }
 
