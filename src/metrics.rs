@@ -48,6 +48,11 @@ pub struct Score {
     pub ideal_stop_time_s: f64,
     /// `stopping_distance_m / ideal_stopping_distance_m`.
     pub stopping_distance_ratio: f64,
+    /// The ideal stop with the ECBs' coils rising no faster than they can
+    /// from the first brake application (see
+    /// [`IdealBraking::stop_with_coil_rise`]): at least the ideal, and no
+    /// controller beats it either.
+    pub coil_rise_stopping_distance_m: f64,
     /// Mean deceleration from 45 to 15 km/h in g (R13-H z_AL = 0.849 / t_m).
     pub z_al: Option<f64>,
     /// The best braking rate of this vehicle over the same window, in g: the
@@ -114,6 +119,17 @@ impl Freed {
     }
 }
 
+/// What a wheel's best force depends on besides its tire and speed.
+#[derive(Debug, Clone, Copy)]
+struct Load {
+    /// Normal load.
+    fz_n: f64,
+    /// The vehicle's deceleration (m/s^2, >= 0 when braking).
+    decel: f64,
+    /// The wheel's spin inertia, kg m^2.
+    inertia: f64,
+}
+
 /// The best braking this vehicle can do on a road: the deceleration bound
 /// `A(x, v)` and the ideal stop it integrates to.
 ///
@@ -140,6 +156,11 @@ pub struct IdealBraking<'a> {
     edges: Vec<f64>,
 }
 
+/// Largest time step of [`IdealBraking::stop_with_coil_rise`] while the
+/// coils rise (RK4 in time; L / R is 20 ms by default).
+pub const RISE_STEP_S: f64 = 0.001;
+/// The rise is over when the torque share is within this of 1.
+const RISE_DONE: f64 = 1e-6;
 /// Largest speed step of the ideal stop's integration (RK4 in speed).
 const IDEAL_STEP_MPS: f64 = 0.5;
 /// k_M evaluates the bound every this many samples between changes of surface.
@@ -168,14 +189,27 @@ impl<'a> IdealBraking<'a> {
     /// wheels' reach so far on this stop (start from `Freed::default()`);
     /// it is updated with the wheels whose ECB can lock them here.
     pub fn decel_mps2(&self, position_m: f64, speed_mps: f64, freed: &mut Freed) -> f64 {
-        let (decel, frees) = self.decel_from(position_m, speed_mps, 0.0, *freed);
+        self.decel_with_torque_share(position_m, speed_mps, 1.0, freed)
+    }
+
+    /// [`Self::decel_mps2`] with every ECB able to give only `torque_share`
+    /// of its full-current torque (the coil still rising: see
+    /// [`crate::plant::ecb::EcbParams::fastest_torque_share`]).
+    pub fn decel_with_torque_share(
+        &self,
+        position_m: f64,
+        speed_mps: f64,
+        torque_share: f64,
+        freed: &mut Freed,
+    ) -> f64 {
+        let (decel, frees) = self.decel_from(position_m, speed_mps, 0.0, *freed, torque_share);
         freed.join(frees);
         decel
     }
 
     /// [`Self::decel_mps2`], solving the load-transfer fixed point from
     /// `guess`; also which wheels the ECB can take to any slip from there.
-    fn decel_from(&self, position_m: f64, speed_mps: f64, guess: f64, freed: Freed) -> (f64, Freed) {
+    fn decel_from(&self, position_m: f64, speed_mps: f64, guess: f64, freed: Freed, share: f64) -> (f64, Freed) {
         if speed_mps <= 0.0 {
             return (0.0, Freed::default());
         }
@@ -188,7 +222,8 @@ impl<'a> IdealBraking<'a> {
         let wheels = |decel: f64| {
             let loads = v.normal_loads_n(-decel);
             Wheel::ALL.map(|w| {
-                self.wheel_force_n(&tires[w as usize], speed_mps, loads[w], decel, self.inertia_kgm2[w], freed.0[w])
+                let load = Load { fz_n: loads[w], decel, inertia: self.inertia_kgm2[w] };
+                self.wheel_force_n(&tires[w as usize], speed_mps, load, freed.0[w], share)
             })
         };
         let phi = |decel: f64| (wheels(decel).iter().map(|(f, _)| f).sum::<f64>() + resistance) / v.mass_kg;
@@ -212,20 +247,13 @@ impl<'a> IdealBraking<'a> {
     /// the slip of its own torque peak (and so, on any surface, to any slip
     /// it can hold). `freed`: the wheel
     /// may be at any slip the ECB can hold it at (see [`Freed`]).
-    fn wheel_force_n(
-        &self,
-        t: &PeakTire,
-        speed_mps: f64,
-        fz_n: f64,
-        decel: f64,
-        inertia: f64,
-        freed: bool,
-    ) -> (f64, bool) {
+    fn wheel_force_n(&self, t: &PeakTire, speed_mps: f64, load: Load, freed: bool, share: f64) -> (f64, bool) {
+        let Load { fz_n, decel, inertia } = load;
         let (ecb, r) = (&self.cfg.ecb, self.cfg.vehicle.wheel_radius_m);
         let scale = speed_mps / speed_mps.max(self.cfg.plant.slip_speed_floor_mps);
         let spin = inertia * decel.max(0.0) / r;
         let tire = |s: f64| t.tire.mu(s * scale) * fz_n;
-        let brake = |s: f64| (ecb.max_torque_nm(speed_mps * (1.0 - s) / r) - spin * (1.0 - s)) / r;
+        let brake = |s: f64| (share * ecb.max_torque_nm(speed_mps * (1.0 - s) / r) - spin * (1.0 - s)) / r;
         // The tire's force rises up to its peak: the tire's peak is the best
         // held force when the ECB can hold it there.
         let s_tire = (t.peak_slip / scale).min(1.0);
@@ -235,7 +263,7 @@ impl<'a> IdealBraking<'a> {
         if f_tire <= b_tire {
             return (f_tire.max(0.0), true);
         }
-        let s_brake = self.brake_peak_slip(speed_mps, spin);
+        let s_brake = self.brake_peak_slip(speed_mps, spin / share.max(1e-12));
         if freed {
             // Any held slip: both curves are unimodal in s, so the best of
             // their minimum is the brake's peak or where they cross between
@@ -300,20 +328,70 @@ impl<'a> IdealBraking<'a> {
     /// the speed domain (`dx/dv = -v / A`, `dt/dv = -1 / A`) with RK4, in
     /// steps that land on every change of surface under either axle.
     pub fn stop(&self, speed_mps: f64, position_m: f64) -> (f64, f64) {
+        let (x, t) = self.stop_from(speed_mps, position_m, 0.0, Freed::default());
+        (x - position_m, t)
+    }
+
+    /// [`Self::stop`] with the ECBs' coils rising no faster than they can
+    /// from no current at the first brake application: each ECB's torque is
+    /// at most [`crate::plant::ecb::EcbParams::fastest_torque_share`] of its
+    /// full-current torque, the coil driven at 100 % duty from `t = 0`. A
+    /// bound no controller on this plant beats either (no driver raises the
+    /// current faster), closer to what any of them reaches: the share of a
+    /// stop that goes to the coil's rise is the same for every controller.
+    ///
+    /// Integrated in time with RK4 in steps of [`RISE_STEP_S`] (or L / (20 R)
+    /// if less) while the share is below 1 - [`RISE_DONE`] (about 14 L/R),
+    /// then as [`Self::stop`].
+    pub fn stop_with_coil_rise(&self, speed_mps: f64, position_m: f64) -> (f64, f64) {
+        let v_end = self.cfg.plant.standstill_speed_mps.max(1e-6);
+        let ecb = &self.cfg.ecb;
+        let (mut v, mut x, mut t) = (speed_mps, position_m, 0.0);
+        let mut freed = Freed::default();
+        // Steps of a twentieth of L / R at most: the share is smooth on that scale.
+        let h = RISE_STEP_S.min(ecb.coil_time_constant_s() / 20.0);
+        while ecb.fastest_torque_share(t) < 1.0 - RISE_DONE {
+            // The reach is that at the step's start, as in `stop_from`.
+            let k1v = -self.decel_with_torque_share(x, v, ecb.fastest_torque_share(t), &mut freed);
+            let reach = freed;
+            let accel = |x: f64, v: f64, t: f64| {
+                let mut f = reach;
+                -self.decel_with_torque_share(x, v.max(0.0), ecb.fastest_torque_share(t), &mut f)
+            };
+            let k1x = v;
+            let (k2x, k2v) = (v + 0.5 * h * k1v, accel(x + 0.5 * h * k1x, v + 0.5 * h * k1v, t + 0.5 * h));
+            let (k3x, k3v) = (v + 0.5 * h * k2v, accel(x + 0.5 * h * k2x, v + 0.5 * h * k2v, t + 0.5 * h));
+            let (k4x, k4v) = (v + h * k3v, accel(x + h * k3x, v + h * k3v, t + h));
+            let x_next = x + h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x);
+            let v_next = v + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
+            if v_next <= v_end {
+                // Standstill within the rise: the last step, cut there.
+                let frac = (v - v_end) / (v - v_next);
+                return (x + frac * (x_next - x) - position_m, t + frac * h);
+            }
+            (x, v, t) = (x_next, v_next, t + h);
+        }
+        let (x_end, t_end) = self.stop_from(v, x, t, freed);
+        (x_end - position_m, t_end)
+    }
+
+    /// The speed-domain integration of [`Self::stop`] from speed `speed_mps`
+    /// at `position_m`, time `t0_s` and reach `freed`: the end position and
+    /// time.
+    fn stop_from(&self, speed_mps: f64, position_m: f64, t0_s: f64, mut freed: Freed) -> (f64, f64) {
         let v_end = self.cfg.plant.standstill_speed_mps.max(1e-6);
         let edges: Vec<f64> = self.edges.iter().copied().filter(|e| *e > position_m).collect();
-        let (mut v, mut x, mut t, mut a) = (speed_mps, position_m, 0.0, 0.0);
+        let (mut v, mut x, mut t, mut a) = (speed_mps, position_m, t0_s, 0.0);
         // The surfaces a step sees are those between the last edge passed
         // and the next: a step never straddles a change of friction.
         let (mut next_edge, mut floor) = (0, f64::NEG_INFINITY);
-        let mut freed = Freed::default();
         while v > v_end + 1e-12 {
             let ceiling = edges.get(next_edge).map_or(f64::INFINITY, |e| e - 1e-9);
             // The reach is that at the step's start: a wheel that becomes
             // free on the step is at the tire's peak, where both agree.
             let reach = freed;
             let slope = |x: f64, v: f64, guess: f64| {
-                let (a, frees) = self.decel_from(x.max(floor).min(ceiling), v, guess, reach);
+                let (a, frees) = self.decel_from(x.max(floor).min(ceiling), v, guess, reach, 1.0);
                 let a = a.max(1e-9);
                 (v / a, 1.0 / a, a, frees)
             };
@@ -336,7 +414,7 @@ impl<'a> IdealBraking<'a> {
                 (floor, next_edge) = (e, next_edge + 1);
             }
         }
-        (x - position_m, t)
+        (x, t)
     }
 }
 
@@ -362,23 +440,43 @@ fn crossing(f: impl Fn(f64) -> f64, g: impl Fn(f64) -> f64, a: (f64, f64), b: (f
     }
 }
 
+/// The bounds a stop is scored against, from the state just before its
+/// first brake application.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Bounds {
+    /// The ideal stop ([`IdealBraking::stop`]): distance, m.
+    pub ideal_m: f64,
+    /// Its duration, s.
+    pub ideal_s: f64,
+    /// The ideal with the coils' fastest rise
+    /// ([`IdealBraking::stop_with_coil_rise`]): distance, m.
+    pub coil_rise_m: f64,
+}
+
+/// Both bounds of a stop from `speed_mps` at `position_m`.
+pub fn bounds(cfg: &Config, road: &Road, speed_mps: f64, position_m: f64) -> Bounds {
+    let b = IdealBraking::new(cfg, road);
+    let (ideal_m, ideal_s) = b.stop(speed_mps, position_m);
+    let (coil_rise_m, _) = b.stop_with_coil_rise(speed_mps, position_m);
+    Bounds { ideal_m, ideal_s, coil_rise_m }
+}
+
 /// The best stop (see [`IdealBraking`]) from `speed_mps` at `position_m`:
 /// (distance, time). No controller on this plant stops shorter.
 pub fn ideal_stop(cfg: &Config, road: &Road, speed_mps: f64, position_m: f64) -> (f64, f64) {
     IdealBraking::new(cfg, road).stop(speed_mps, position_m)
 }
 
-/// Scores a recorded stop, with the ideal stop from `ideal_of(speed_mps,
-/// position_m)` (distance, time): [`ideal_stop`] for this configuration and
-/// road, or a matrix runner's memo of it across the controllers and seeds
-/// of a case.
+/// Scores a recorded stop, with the bounds from `ideal_of(speed_mps,
+/// position_m)`: [`bounds`] for this configuration and road, or a matrix
+/// runner's memo of them across the controllers and seeds of a case.
 pub fn score(
     cfg: &Config,
     road: &Road,
     trace: &Trace,
     brake_start_s: f64,
     target_slip: f64,
-    ideal_of: &dyn Fn(f64, f64) -> (f64, f64),
+    ideal_of: &dyn Fn(f64, f64) -> Bounds,
 ) -> Score {
     let samples = &trace.samples[..];
     let dt = trace.period.as_secs_f64();
@@ -388,7 +486,8 @@ pub fn score(
     let at_brake = if start > 0 { samples[start - 1].truth } else { first };
     let last = samples.last().map(|s| s.truth).unwrap_or_default();
     let ideal = IdealBraking::new(cfg, road);
-    let (ideal_d, ideal_t) = ideal_of(at_brake.speed_mps, at_brake.distance_m);
+    let bounds = ideal_of(at_brake.speed_mps, at_brake.distance_m);
+    let (ideal_d, ideal_t) = (bounds.ideal_m, bounds.ideal_s);
     let stopping_distance_m = last.distance_m - at_brake.distance_m;
     let braking = &samples[start..];
     let (z_al, k_m) = if at_brake.speed_mps > R13H_WINDOW_MPS.0 { adhesion(&ideal, braking, dt) } else { (None, None) };
@@ -402,6 +501,7 @@ pub fn score(
         ideal_stopping_distance_m: ideal_d,
         ideal_stop_time_s: ideal_t,
         stopping_distance_ratio: stopping_distance_m / ideal_d.max(1e-9),
+        coil_rise_stopping_distance_m: bounds.coil_rise_m,
         z_al,
         k_m,
         adhesion_utilisation: z_al.zip(k_m).map(|(z, k)| z / k),
@@ -455,7 +555,7 @@ fn adhesion(ideal: &IdealBraking<'_>, braking: &[Sample], dt: f64) -> (Option<f6
     // wheels' reach (see [`Freed`]) builds up from the start of braking.
     let mut freed = Freed::default();
     let mut at = |s: &Sample, guess: f64| {
-        let (decel, frees) = ideal.decel_from(s.truth.distance_m, s.truth.speed_mps, guess, freed);
+        let (decel, frees) = ideal.decel_from(s.truth.distance_m, s.truth.speed_mps, guess, freed, 1.0);
         freed.join(frees);
         decel
     };
@@ -635,10 +735,10 @@ mod tests {
             let t = PeakTire::new(tire);
             for v in [0.3, 0.8, 3.0, 8.0, 11.0, 15.0, 27.8, 40.0] {
                 for (fz, decel) in [(9000.0, 11.0), (5000.0, 4.0), (2000.0, 0.5)] {
-                    let (fast, _) = b.wheel_force_n(&t, v, fz, decel, 2.8, true);
+                    let (fast, _) = b.wheel_force_n(&t, v, Load { fz_n: fz, decel, inertia: 2.8 }, true, 1.0);
                     let slow = grid_force(&b, &t, v, fz, decel, 2.8);
                     assert!(fast >= slow - 1e-6 && fast <= slow * (1.0 + 1e-5) + 1e-6, "{name} {v}: {fast} vs {slow}");
-                    let (fast, _) = b.wheel_force_n(&t, v, fz, decel, 2.8, false);
+                    let (fast, _) = b.wheel_force_n(&t, v, Load { fz_n: fz, decel, inertia: 2.8 }, false, 1.0);
                     let slow = grid_force_rolling(&b, &t, v, fz, decel, 2.8);
                     let tol = 2e-4 * slow + 1e-6;
                     assert!((fast - slow).abs() <= tol, "{name} {v} from rolling: {fast} vs {slow}");
@@ -656,19 +756,19 @@ mod tests {
         let t = PeakTire::new(tire);
         let v = 100.0 / 3.6;
         let free_rolling = cfg.ecb.max_torque_nm(v / cfg.vehicle.wheel_radius_m) / cfg.vehicle.wheel_radius_m;
-        let (best, _) = b.wheel_force_n(&t, v, 9000.0, 0.0, 0.0, true);
+        let (best, _) = b.wheel_force_n(&t, v, Load { fz_n: 9000.0, decel: 0.0, inertia: 0.0 }, true, 1.0);
         assert!(best > 1.2 * free_rolling, "{best} vs {free_rolling}");
         // The ECB's own peak is the most it can give.
         assert!(best <= cfg.ecb.peak_torque_nm / cfg.vehicle.wheel_radius_m + 1e-9);
         // From rolling the wheel only reaches the first crossing: a little
         // more than the free-rolling torque (the wheel turns slower), far
         // less than the high-slip branch, and the wheel is not freed.
-        let (rolling, frees) = b.wheel_force_n(&t, v, 9000.0, 0.0, 0.0, false);
+        let (rolling, frees) = b.wheel_force_n(&t, v, Load { fz_n: 9000.0, decel: 0.0, inertia: 0.0 }, false, 1.0);
         assert!(rolling > free_rolling && rolling < 1.1 * free_rolling, "{rolling} vs {free_rolling}");
         assert!(!frees);
         // On ice the ECB takes the wheel anywhere: freed.
         let ice = PeakTire::new(surface("ice").unwrap().tire);
-        assert!(b.wheel_force_n(&ice, v, 9000.0, 0.0, 0.0, false).1);
+        assert!(b.wheel_force_n(&ice, v, Load { fz_n: 9000.0, decel: 0.0, inertia: 0.0 }, false, 1.0).1);
     }
 
     #[test]
@@ -693,7 +793,7 @@ mod tests {
                         (tire.mu(s) * fz, cfg.ecb.max_torque_nm(v * (1.0 - s) / r) / r)
                     })
                     .collect();
-                let (best, _) = b.wheel_force_n(&t, v, fz, 0.0, 0.0, true);
+                let (best, _) = b.wheel_force_n(&t, v, Load { fz_n: fz, decel: 0.0, inertia: 0.0 }, true, 1.0);
                 for p in &pts {
                     for q in &pts {
                         for k in 1..10 {

@@ -85,7 +85,12 @@ impl Report {
 
     /// [`Self::from_run`] with the ideal stop from `ideal` (see
     /// [`metrics::score`]).
-    pub fn from_run_with(run: &SimRun, seed: u64, wall_time_s: f64, ideal: &dyn Fn(f64, f64) -> (f64, f64)) -> Self {
+    pub fn from_run_with(
+        run: &SimRun,
+        seed: u64,
+        wall_time_s: f64,
+        ideal: &dyn Fn(f64, f64) -> metrics::Bounds,
+    ) -> Self {
         let name = run.controller.name();
         Self::scored(&run.scenario, name, &run.config, &run.trace, run.frames, seed, wall_time_s, ideal)
             .with_detections(run)
@@ -101,7 +106,7 @@ impl Report {
         seed: u64,
         wall_time_s: f64,
     ) -> Self {
-        let ideal = |v, x| metrics::ideal_stop(cfg, &scenario.road, v, x);
+        let ideal = |v, x| metrics::bounds(cfg, &scenario.road, v, x);
         Self::scored(scenario, controller, cfg, trace, frames, seed, wall_time_s, &ideal)
     }
 
@@ -115,7 +120,7 @@ impl Report {
         frames: FrameCounts,
         seed: u64,
         wall_time_s: f64,
-        ideal: &dyn Fn(f64, f64) -> (f64, f64),
+        ideal: &dyn Fn(f64, f64) -> metrics::Bounds,
     ) -> Self {
         let target = cfg.controller.abs.lowest_target_slip();
         let brake = scenario.pedal.first_application_s().unwrap_or(0.0);
@@ -198,7 +203,19 @@ impl Report {
             "  ideal stop             {:8.2} m  (best slip for tire and ECB on every wheel)",
             self.score.ideal_stopping_distance_m
         );
-        let _ = writeln!(o, "  distance ratio         {:8.3}", self.score.stopping_distance_ratio);
+        let rise_m = self.score.coil_rise_stopping_distance_m;
+        let _ = writeln!(
+            o,
+            "  coil-rise bound        {:8.2} m  ({:.3} of the ideal: the coils' fastest rise from the pedal)",
+            rise_m,
+            rise_m / self.score.ideal_stopping_distance_m.max(1e-9)
+        );
+        let _ = writeln!(
+            o,
+            "  distance ratio         {:8.3}  ({:.3} of the coil-rise bound)",
+            self.score.stopping_distance_ratio,
+            self.score.stopping_distance_m / rise_m.max(1e-9)
+        );
         let _ = writeln!(
             o,
             "  adhesion utilisation   {:>8}  (z_AL {} g / best k_M {} g, R13-H pass >= 0.75)",

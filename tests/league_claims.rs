@@ -36,6 +36,13 @@ fn the_league_claims_hold_on_the_reduced_matrix() {
         // The ideal is a bound nothing beats.
         assert!(num(r, "ratio") >= 0.995, "{case} {controller}: ratio {}", num(r, "ratio"));
         assert!(num(r, "adhesion_utilisation") <= 1.005, "{case} {controller}: eps {}", num(r, "adhesion_utilisation"));
+        // Nor the bound with the coils' fastest rise, which is above the ideal.
+        let rise = num(r, "coil_rise_ratio");
+        assert!(
+            rise >= 1.0 && num(r, "ratio") >= 0.995 * rise,
+            "{case} {controller}: ratio {} rise bound {rise}",
+            num(r, "ratio")
+        );
     }
     for case in &cases {
         let smc = &rows[&(case.clone(), "smc".to_string())];

@@ -71,6 +71,11 @@ pub struct Row {
     pub ideal_stopping_distance_m: f64,
     /// Distance over ideal.
     pub ratio: f64,
+    /// The coil-rise bound over the ideal: the share of every controller's
+    /// ratio that is the coils' rise (the same for every controller of a
+    /// case; 0 in parts written before it existed).
+    #[serde(default)]
+    pub coil_rise_ratio: f64,
     /// R13-H epsilon (none below 45 km/h).
     pub adhesion_utilisation: Option<f64>,
     /// Largest slip above 15 km/h.
@@ -203,6 +208,7 @@ impl Row {
             stopping_distance_m: s.stopping_distance_m,
             ideal_stopping_distance_m: s.ideal_stopping_distance_m,
             ratio: s.stopping_distance_ratio,
+            coil_rise_ratio: s.coil_rise_stopping_distance_m / s.ideal_stopping_distance_m.max(1e-9),
             adhesion_utilisation: s.adhesion_utilisation,
             max_slip: worst(&s.max_slip),
             lock_time_s: worst(&s.lock_time_s),
@@ -249,13 +255,13 @@ pub fn run_case(base: &Config, case: &Case, kind: ControllerKind, seed: u64) -> 
 /// pedal is applied, which are keyed to the bit. Worked out once per case
 /// instead of once per run; the result is the same to the bit.
 #[derive(Debug, Default)]
-struct IdealMemo(std::sync::Mutex<std::collections::HashMap<IdealKey, (f64, f64)>>);
+struct IdealMemo(std::sync::Mutex<std::collections::HashMap<IdealKey, crate::metrics::Bounds>>);
 
 /// Case name, and the speed and position at the pedal's application, as bits.
 type IdealKey = (String, u64, u64);
 
 impl IdealMemo {
-    fn get(&self, case: &Case, cfg: &Config, speed_mps: f64, position_m: f64) -> (f64, f64) {
+    fn get(&self, case: &Case, cfg: &Config, speed_mps: f64, position_m: f64) -> crate::metrics::Bounds {
         let key = (case.name.clone(), speed_mps.to_bits(), position_m.to_bits());
         // A poisoned lock only means another run panicked; the map is still
         // whole (entries are inserted complete), so it is used as it is.
@@ -264,7 +270,7 @@ impl IdealMemo {
         }
         // Computed outside the lock: two threads may both compute a case's
         // ideal once, with the same result.
-        let v = crate::metrics::ideal_stop(cfg, &case.scenario.road, speed_mps, position_m);
+        let v = crate::metrics::bounds(cfg, &case.scenario.road, speed_mps, position_m);
         self.0.lock().unwrap_or_else(|e| e.into_inner()).insert(key, v);
         v
     }

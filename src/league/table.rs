@@ -32,17 +32,18 @@ pub fn markdown(c: &Comparison) -> String {
     o.push('\n');
     let _ = writeln!(
         o,
-        "| case | controller | stopped | ratio | ε | max slip | lock s | ABS s | slip RMS err | chatter /s | longest release s |"
+        "| case | controller | stopped | ratio | rise bound | ε | max slip | lock s | ABS s | slip RMS err | chatter /s | longest release s |"
     );
-    let _ = writeln!(o, "|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(o, "|---|---|---|---|---|---|---|---|---|---|---|---|");
     for r in &c.rows {
         let _ = writeln!(
             o,
-            "| {} | {} | {} | {:.3} | {} | {:.2} | {:.2} | {:.2} | {} | {:.1} | {} |",
+            "| {} | {} | {} | {:.3} | {:.3} | {} | {:.2} | {:.2} | {:.2} | {} | {:.1} | {} |",
             r.case,
             r.controller,
             if r.stopped { "yes" } else { "no" },
             r.ratio,
+            r.coil_rise_ratio,
             f3(r.adhesion_utilisation),
             r.max_slip,
             r.lock_time_s,

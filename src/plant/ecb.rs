@@ -63,4 +63,24 @@ impl EcbParams {
     pub fn max_torque_nm(&self, omega_radps: f64) -> f64 {
         self.torque_nm(omega_radps, self.full_current_a())
     }
+
+    /// The coil's time constant L / R.
+    pub fn coil_time_constant_s(&self) -> f64 {
+        self.coil_inductance_h / self.coil_resistance_ohm
+    }
+
+    /// The most of its full-current torque this ECB can give `t_s` after its
+    /// coil, carrying no current, is first driven: at 100 % duty the current
+    /// is `i_full (1 - exp(-t R / L))` (L di/dt = V - R i), and no driver
+    /// makes it rise faster; the torque's share at that current is the same
+    /// at every wheel speed (the Kloss form multiplies the current's
+    /// factor). 0 at `t_s <= 0`, rising to 1.
+    pub fn fastest_torque_share(&self, t_s: f64) -> f64 {
+        if t_s <= 0.0 {
+            return 0.0;
+        }
+        let x = -(-t_s / self.coil_time_constant_s()).exp_m1();
+        let x2 = x * x;
+        (1.0 + self.saturation) * x2 / (1.0 + self.saturation * x2)
+    }
 }
