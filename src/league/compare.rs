@@ -80,7 +80,8 @@ pub struct Row {
     pub adhesion_utilisation: Option<f64>,
     /// Largest slip above 15 km/h.
     pub max_slip: f64,
-    /// Longest lock (slip > 0.5 above 15 km/h).
+    /// The worst wheel's total time locked (slip > 0.5 above 15 km/h), all
+    /// its locks added up.
     pub lock_time_s: f64,
     /// Longest time in ABS mode.
     pub abs_active_s: f64,
