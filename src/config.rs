@@ -178,6 +178,7 @@ pub const CONTROLLER_RANGES: &[Range] = &[
     Range::closed("controller.estimator.gate_fraction", 0.0, 1.0, ""),
     Range::closed("controller.estimator.probe_interval_s", 0.1, 60.0, "s"),
     Range::closed("controller.estimator.probe_max_s", 0.0, 5.0, "s"),
+    Range::closed("controller.estimator.tone_wheel_teeth", 0.0, 1000.0, "teeth"),
     Range::closed("controller.abs.target_slip", 0.01, 0.9, ""),
     Range::above("controller.abs.eta", 0.0, 1000.0, "1/s"),
     Range::above("controller.abs.phi", 0.0, 1.0, ""),

@@ -26,8 +26,11 @@ pub const LOCK_SLIP: f64 = 0.5;
 pub const RELEASE_MIN_SPEED_MPS: f64 = 5.0 / 3.6;
 /// A wheel counts as released below this share of the driver's torque...
 pub const RELEASE_TORQUE_SHARE: f64 = 0.1;
-/// ...while its slip is below this share of the target slip.
+/// ...while its slip is below this share of the target slip...
 pub const RELEASE_SLIP_SHARE: f64 = 0.5;
+/// ...and its tire gives less than this share of the surface's peak
+/// friction.
+pub const RELEASE_FRICTION_SHARE: f64 = 0.5;
 /// The R13-H window: from 45 to 15 km/h.
 pub const R13H_WINDOW_MPS: (f64, f64) = (45.0 / 3.6, 15.0 / 3.6);
 
@@ -643,11 +646,16 @@ fn releases_and_chatter(cfg: &Config, braking: &[Sample], target_slip: f64, dt: 
         for w in Wheel::ALL {
             let low_torque = s.truth.brake_torque_nm[w] < RELEASE_TORQUE_SHARE * demand[w];
             applied[w] |= pressed && !low_torque;
+            // A tire that still gives most of its peak friction has not been
+            // let go, whatever its slip: ice's curve is flat from 1-2 % slip,
+            // so a wheel held there sits below half the target at its peak.
+            let friction_use = s.truth.tire_force_n[w].abs() / s.truth.normal_load_n[w].max(1.0);
             let released = applied[w]
                 && pressed
                 && low_torque
                 && s.truth.speed_mps > RELEASE_MIN_SPEED_MPS
-                && s.truth.slip[w] < RELEASE_SLIP_SHARE * target_slip;
+                && s.truth.slip[w] < RELEASE_SLIP_SHARE * target_slip
+                && friction_use < RELEASE_FRICTION_SHARE * s.truth.peak_mu[w];
             run[w] = if released { run[w] + dt } else { 0.0 };
             longest[w] = longest[w].max(run[w]);
             if let (true, Some(p)) = (pressed, previous) {
@@ -807,13 +815,19 @@ mod tests {
         }
     }
 
-    fn braking_sample(time_s: f64, torque_nm: f64, slip: f64) -> Sample {
+    /// A braking sample on a surface of peak friction 0.8, whose FL and RL
+    /// have `torque_nm` at `slip` (RL at 0.45) and give `friction` (a share
+    /// of the normal load; the others give 0.75).
+    fn braking_sample_with(time_s: f64, torque_nm: f64, slip: f64, friction: f64) -> Sample {
         let truth = crate::plant::Truth {
             time_s,
             speed_mps: 20.0,
             accel_mps2: -5.0,
             brake_torque_nm: Wheels::splat(2000.0),
             slip: Wheels::splat(0.15),
+            normal_load_n: Wheels::splat(5000.0),
+            tire_force_n: Wheels::splat(0.75 * 5000.0),
+            peak_mu: Wheels::splat(0.8),
             ..Default::default()
         };
         let mut s = Sample {
@@ -827,9 +841,17 @@ mod tests {
         };
         s.truth.brake_torque_nm.0[0] = torque_nm;
         s.truth.slip.0[0] = slip;
+        s.truth.tire_force_n.0[0] = friction * 5000.0;
         s.truth.brake_torque_nm.0[2] = torque_nm;
         s.truth.slip.0[2] = 0.45;
+        s.truth.tire_force_n.0[2] = friction * 5000.0;
         s
+    }
+
+    fn braking_sample(time_s: f64, torque_nm: f64, slip: f64) -> Sample {
+        // A brake let go: little torque, little friction.
+        let friction = if torque_nm < 100.0 { 0.05 } else { 0.75 };
+        braking_sample_with(time_s, torque_nm, slip, friction)
     }
 
     #[test]
@@ -852,5 +874,25 @@ mod tests {
         assert_eq!(release[Wheel::RL], 0.0);
         assert_eq!(release[Wheel::FR], 0.0);
         assert_eq!(chatter, Wheels::splat(0.0), "constant duty does not chatter");
+    }
+
+    #[test]
+    fn a_wheel_at_its_peak_friction_is_not_released_however_low_its_slip() {
+        // Ice: the curve is flat from 1-2 % slip, so a wheel held there
+        // gives its peak friction with little torque and a slip far below
+        // half the target. Not a release; the same wheel giving a tenth of
+        // its peak is one.
+        let cfg = Config::default();
+        let run = |friction: f64| {
+            let samples: Vec<Sample> = (1..=1000)
+                .map(|k| {
+                    let t = f64::from(k) * 1e-3;
+                    braking_sample_with(t, if t < 0.3 { 2000.0 } else { 50.0 }, 0.015, friction)
+                })
+                .collect();
+            releases_and_chatter(&cfg, &samples, 0.2, 1e-3).0[Wheel::FL]
+        };
+        assert_eq!(run(0.79), 0.0);
+        assert!((run(0.08) - 0.7).abs() < 1.5e-3, "{}", run(0.08));
     }
 }

@@ -38,6 +38,11 @@ pub struct EstimatorParams {
     pub probe_interval_s: f64,
     /// Longest release of a probe.
     pub probe_max_s: f64,
+    /// Teeth of the tone wheels the wheel speeds are measured on (0: a
+    /// speed sensor without the period measurement's delay). The friction
+    /// slope pairs each brake torque with the speed reading of its moment,
+    /// one edge period old (docs/models.md 3.3).
+    pub tone_wheel_teeth: f64,
 }
 
 impl Default for EstimatorParams {
@@ -51,6 +56,7 @@ impl Default for EstimatorParams {
             gate_fraction: 0.02,
             probe_interval_s: 1.5,
             probe_max_s: 0.12,
+            tone_wheel_teeth: 48.0,
         }
     }
 }

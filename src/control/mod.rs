@@ -160,6 +160,7 @@ pub struct Controller {
     estimator: SpeedEstimator,
     observers: [FrictionObserver; 4],
     slopes: [SlopeEstimator; 4],
+    peak_slopes: [SlopeEstimator; 4],
     laws: [Box<dyn SlipLaw>; 4],
     drives: [EcbDriveController; 4],
     accel_filtered_mps2: f64,
@@ -226,6 +227,11 @@ const ACCEL_TAU_S: f64 = 0.02;
 /// Slip denominator floor (matches the plant's default).
 const SLIP_SPEED_FLOOR_MPS: f64 = 1.0;
 
+/// One friction observer per wheel, for the controller's tone wheels.
+fn observers(e: &EstimatorParams) -> [FrictionObserver; 4] {
+    [(); 4].map(|_| FrictionObserver::with_tone_wheel(e.tone_wheel_teeth))
+}
+
 impl Controller {
     /// A controller with these parameters (its vehicle model is
     /// `params.vehicle`); the slip law is `params.abs.kind`.
@@ -234,8 +240,9 @@ impl Controller {
             params: params.clone(),
             vehicle: params.vehicle.clone(),
             estimator: SpeedEstimator::default(),
-            observers: Default::default(),
+            observers: observers(&params.estimator),
             slopes: Default::default(),
+            peak_slopes: Default::default(),
             laws: [(); 4].map(|_| params.abs.kind.build()),
             drives: Default::default(),
             accel_filtered_mps2: 0.0,
@@ -260,8 +267,9 @@ impl Controller {
     /// tick may call it (a node re-arming after its inputs fell silent).
     pub fn reset(&mut self) {
         self.estimator = SpeedEstimator::default();
-        self.observers = Default::default();
+        self.observers = observers(&self.params.estimator);
         self.slopes = Default::default();
+        self.peak_slopes = Default::default();
         for law in &mut self.laws {
             law.reset();
         }
@@ -363,8 +371,10 @@ impl Controller {
             let matched_slip = self.observers[i].matched_slip(out.slip[w], dt_s);
             if out.driver_torque_nm[w] > 0.0 && inp.speed_ok[w] {
                 self.slopes[i].update(matched_slip, self.observers[i].matched_mu, dt_s);
+                self.peak_slopes[i].update(matched_slip, self.observers[i].slope_mu, dt_s);
             } else {
                 self.slopes[i].reset();
+                self.peak_slopes[i].reset();
             }
             mu[w] = if p.abs.estimate_alpha && inp.speed_ok[w] {
                 observed
@@ -471,6 +481,7 @@ impl Controller {
             total_piecewise_force_n: f.total_piecewise_n,
             wheel_accel_radps2: self.observers[w as usize].omega_dot_radps2(),
             friction_slope: self.slopes[w as usize].slope(),
+            peak_slope: self.peak_slopes[w as usize].slope(),
             driver_nm: out.driver_torque_nm[w],
             available_nm: self.params.actuator.torque_map.max_torque_nm(inp.wheel_speed_radps[w]),
         }

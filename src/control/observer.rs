@@ -57,10 +57,25 @@ pub struct FrictionObserver {
     pub observed: f64,
     /// The brake torque and the slip through the same two first-order
     /// filters as the wheel acceleration (see [`Self::matched_slip`]).
-    lagged: [Lag2; 2],
+    lagged: [Lag2; 3],
     /// The friction of the torque balance with every term equally delayed.
     pub matched_mu: f64,
+    /// [`Self::matched_mu`] with the brake torque also delayed as the
+    /// wheel-speed reading is (see [`Self::with_tone_wheel`]): the friction
+    /// of the slope's pairs.
+    pub slope_mu: f64,
+    /// Pitch of the wheel's tone wheel, rad (0: no such delay).
+    pitch_rad: f64,
+    /// The brake torque of the last [`TORQUE_HISTORY`] steps, the newest at
+    /// `head` (`None` before the first).
+    torque_hist: Option<[f64; TORQUE_HISTORY]>,
+    head: usize,
 }
+
+/// Steps of brake torque kept for the delay of the wheel-speed reading:
+/// 16 ms at 1 kHz, the edge period of a 48-tooth wheel at 8 rad/s (2 m/s,
+/// where ABS ends).
+pub const TORQUE_HISTORY: usize = 16;
 
 /// Two cascaded first-order filters of time constant [`OBSERVER_TAU_S`]:
 /// the delay the wheel acceleration has (filtered speed, then filtered
@@ -89,6 +104,30 @@ pub const MU_TAU_S: f64 = 0.1;
 pub const MU_TAU_FALL_S: f64 = 0.025;
 
 impl FrictionObserver {
+    /// An observer for a wheel whose speed is read from a tone wheel of
+    /// `teeth` teeth by period measurement (0: a speed without that delay).
+    /// Such a reading is the mean speed over the last edge interval, which
+    /// ended anywhere in the last one: on average one edge period,
+    /// pitch / omega, old, where the current's reading is of this tick. The
+    /// slope pairs the brake torque of that moment with it ([`Self::slope_mu`]).
+    pub fn with_tone_wheel(teeth: f64) -> Self {
+        let pitch_rad = if teeth > 0.0 { std::f64::consts::TAU / teeth } else { 0.0 };
+        Self { pitch_rad, ..Self::default() }
+    }
+
+    /// `torque_nm` of this step, as old as the wheel-speed reading of
+    /// `omega_radps` is (linear between the steps of the history).
+    fn speed_matched_torque(&mut self, torque_nm: f64, omega_radps: f64, dt_s: f64) -> f64 {
+        let hist = self.torque_hist.get_or_insert([torque_nm; TORQUE_HISTORY]);
+        self.head = (self.head + 1) % TORQUE_HISTORY;
+        hist[self.head] = torque_nm;
+        let last = (TORQUE_HISTORY - 1) as f64;
+        let steps = (self.pitch_rad / omega_radps.abs().max(1e-3) / dt_s.max(1e-6)).clamp(0.0, last);
+        let back = steps.floor() as usize;
+        let at = |n: usize| hist[(self.head + TORQUE_HISTORY - n.min(TORQUE_HISTORY - 1)) % TORQUE_HISTORY];
+        at(back) + (steps - back as f64) * (at(back + 1) - at(back))
+    }
+
     /// `slip` through the same delay as [`Self::matched_mu`]'s terms: pairs
     /// of (matched slip, matched friction) have no lag between them, so a
     /// slope fitted through them is not bent by the slip loop's motion.
@@ -125,6 +164,9 @@ impl FrictionObserver {
         let load_arm = normal_load_n.max(1.0) * radius_m;
         let tb_lagged = self.lagged[0].step(brake_torque_nm, k);
         self.matched_mu = ((tb_lagged + inertia_kgm2 * self.omega_dot_f) / load_arm).clamp(0.0, 2.0);
+        let tb_speed = self.speed_matched_torque(brake_torque_nm, omega_radps, dt_s);
+        let tb_slope = self.lagged[2].step(tb_speed, k);
+        self.slope_mu = ((tb_slope + inertia_kgm2 * self.omega_dot_f) / load_arm).clamp(0.0, 2.0);
         if track == Track::Hold {
             return self.mu;
         }
@@ -206,6 +248,29 @@ mod tests {
         assert_eq!(piecewise_mu(2.5, 0.1, 0.2), 0.25);
         assert_eq!(piecewise_mu(2.5, 0.6, 0.2), 0.5);
         assert_eq!(piecewise_mu(2.5, -0.1, 0.2), 0.0);
+    }
+
+    #[test]
+    fn the_slopes_torque_is_as_old_as_a_tone_wheel_speed_reading() {
+        // 48 teeth at 45 rad/s: an edge every 2.909 ms, the reading that
+        // old on average. A torque ramp of 1 N m per step comes out 2.909
+        // steps behind; at 4 rad/s the delay is capped at the history.
+        let mut o = FrictionObserver::with_tone_wheel(48.0);
+        let mut out = 0.0;
+        for k in 0..40 {
+            out = o.speed_matched_torque(f64::from(k), 45.0, 1e-3);
+        }
+        assert!((39.0 - out - std::f64::consts::TAU / 48.0 / 45.0 / 1e-3).abs() < 1e-9, "{out}");
+        for k in 40..80 {
+            out = o.speed_matched_torque(f64::from(k), 4.0, 1e-3);
+        }
+        assert!((79.0 - out - (TORQUE_HISTORY - 1) as f64).abs() < 1e-9, "{out}");
+        // No tone wheel: no delay.
+        let mut o = FrictionObserver::with_tone_wheel(0.0);
+        for k in 0..5 {
+            out = o.speed_matched_torque(f64::from(k), 45.0, 1e-3);
+        }
+        assert_eq!(out, 4.0);
     }
 
     #[test]

@@ -202,6 +202,11 @@ pub struct WheelState {
     /// Local slope dmu/dslip of the wheel's friction curve over the last
     /// tens of milliseconds (`None` while the slip has not moved enough).
     pub friction_slope: Option<f64>,
+    /// The same slope with each brake torque paired with the wheel-speed
+    /// reading of its moment (a tone wheel's reading is one edge period
+    /// old: `FrictionObserver::slope_mu`): what `smc-adaptive`'s target
+    /// follows. The ABS-mode entry keeps [`Self::friction_slope`].
+    pub peak_slope: Option<f64>,
     /// The driver's torque for this wheel (supervisory controller).
     pub driver_nm: f64,
     /// The most the ECB can give at this wheel speed (torque map).
@@ -227,6 +232,7 @@ pub(crate) fn test_wheel(slip: f64) -> WheelState {
         total_piecewise_force_n: 11000.0,
         wheel_accel_radps2: 0.0,
         friction_slope: None,
+        peak_slope: None,
         driver_nm: 3000.0,
         available_nm: 5000.0,
     }

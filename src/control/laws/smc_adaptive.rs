@@ -178,7 +178,7 @@ impl TorqueState for Adaptive {
         }
         self.settle_s = (self.settle_s - dt_s).max(0.0);
         if !self.idle && self.settle_s <= 0.0 {
-            if let Some(slope) = w.friction_slope {
+            if let Some(slope) = w.peak_slope {
                 let push = slope.clamp(-c.slope_limit, c.slope_limit) - c.bias;
                 let gain = if push > 0.0 { c.climb_gain } else { c.gain };
                 target = (target + dt_s * gain * push).clamp(lo, hi);
@@ -212,6 +212,7 @@ mod tests {
         let mut law = law();
         let mut w = test_wheel(slip);
         w.friction_slope = Some(slope);
+        w.peak_slope = Some(slope);
         for _ in 0..steps {
             law.step(&p, &w, 1e-3);
         }
@@ -242,6 +243,7 @@ mod tests {
         let mut law = law();
         let mut w = test_wheel(0.02);
         w.friction_slope = Some(2.0);
+        w.peak_slope = Some(2.0);
         for _ in 0..1000 {
             law.step(&p, &w, 1e-3);
         }
@@ -256,6 +258,7 @@ mod tests {
         let mut law = law();
         let mut w = test_wheel(0.3);
         w.friction_slope = Some(1.0);
+        w.peak_slope = Some(1.0);
         for _ in 0..500 {
             law.step(&p, &w, 1e-3);
         }
