@@ -175,6 +175,10 @@ fn ideal_stop(c: &mut Criterion) {
         g.bench_function(name, |b| {
             b.iter(|| black_box(metrics::ideal_stop(&cfg, &sc.road, black_box(sc.initial_speed_mps), 5.5)))
         });
+        // Both bounds a report scores against: the ideal and the coil-rise bound.
+        g.bench_function(format!("{name}_with_coil_rise"), |b| {
+            b.iter(|| black_box(metrics::bounds(&cfg, &sc.road, black_box(sc.initial_speed_mps), 5.5)))
+        });
     }
     g.finish();
 }

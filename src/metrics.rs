@@ -161,9 +161,10 @@ pub struct IdealBraking<'a> {
 
 /// Largest time step of [`IdealBraking::stop_with_coil_rise`] while the
 /// coils rise (RK4 in time; L / R is 20 ms by default).
-pub const RISE_STEP_S: f64 = 0.001;
-/// The rise is over when the torque share is within this of 1.
-const RISE_DONE: f64 = 1e-6;
+pub const RISE_STEP_S: f64 = 0.002;
+/// The rise is over when the torque share is within this of 1 (after about
+/// 10 L / R); the rest of the stop, at full torque, can only be shorter.
+const RISE_DONE: f64 = 1e-4;
 /// Largest speed step of the ideal stop's integration (RK4 in speed).
 const IDEAL_STEP_MPS: f64 = 0.5;
 /// k_M evaluates the bound every this many samples between changes of surface.
@@ -343,25 +344,27 @@ impl<'a> IdealBraking<'a> {
     /// current faster), closer to what any of them reaches: the share of a
     /// stop that goes to the coil's rise is the same for every controller.
     ///
-    /// Integrated in time with RK4 in steps of [`RISE_STEP_S`] (or L / (20 R)
-    /// if less) while the share is below 1 - [`RISE_DONE`] (about 14 L/R),
+    /// Integrated in time with RK4 in steps of [`RISE_STEP_S`] (or L / (10 R)
+    /// if less) while the share is below 1 - [`RISE_DONE`] (about 10 L/R),
     /// then as [`Self::stop`].
     pub fn stop_with_coil_rise(&self, speed_mps: f64, position_m: f64) -> (f64, f64) {
         let v_end = self.cfg.plant.standstill_speed_mps.max(1e-6);
         let ecb = &self.cfg.ecb;
         let (mut v, mut x, mut t) = (speed_mps, position_m, 0.0);
         let mut freed = Freed::default();
-        // Steps of a twentieth of L / R at most: the share is smooth on that scale.
-        let h = RISE_STEP_S.min(ecb.coil_time_constant_s() / 20.0);
-        while ecb.fastest_torque_share(t) < 1.0 - RISE_DONE {
-            // The reach is that at the step's start, as in `stop_from`.
-            let k1v = -self.decel_with_torque_share(x, v, ecb.fastest_torque_share(t), &mut freed);
+        let share = |t: f64| ecb.fastest_torque_share(t);
+        // Steps of a tenth of L / R at most: the share is smooth on that scale.
+        let h = RISE_STEP_S.min(ecb.coil_time_constant_s() / 10.0);
+        let mut a = 0.0;
+        while share(t) < 1.0 - RISE_DONE {
+            // The reach is that at the step's start, as in `stop_from`; each
+            // stage's load-transfer fixed point starts from the last.
+            let (a1, frees) = self.decel_from(x, v, a, freed, share(t));
+            freed.join(frees);
+            a = a1;
             let reach = freed;
-            let accel = |x: f64, v: f64, t: f64| {
-                let mut f = reach;
-                -self.decel_with_torque_share(x, v.max(0.0), ecb.fastest_torque_share(t), &mut f)
-            };
-            let k1x = v;
+            let accel = |x: f64, v: f64, t: f64| -self.decel_from(x, v.max(0.0), a, reach, share(t)).0;
+            let (k1x, k1v) = (v, -a1);
             let (k2x, k2v) = (v + 0.5 * h * k1v, accel(x + 0.5 * h * k1x, v + 0.5 * h * k1v, t + 0.5 * h));
             let (k3x, k3v) = (v + 0.5 * h * k2v, accel(x + 0.5 * h * k2x, v + 0.5 * h * k2v, t + 0.5 * h));
             let (k4x, k4v) = (v + h * k3v, accel(x + h * k3x, v + h * k3v, t + h));

@@ -242,35 +242,53 @@ struct Outcome {
 
 /// Runs `case` with `kind` on `base`.
 pub fn run_case(base: &Config, case: &Case, kind: ControllerKind, seed: u64) -> (SimRun, Report) {
+    run_case_with(base, case, kind, seed, None)
+}
+
+/// [`run_case`], with the bounds from `memo` when given.
+pub(crate) fn run_case_with(
+    base: &Config,
+    case: &Case,
+    kind: ControllerKind,
+    seed: u64,
+    memo: Option<&IdealMemo>,
+) -> (SimRun, Report) {
     let mut cfg = case.config(base);
     cfg.controller.abs.kind = kind;
     let started = Instant::now();
     let run = sim::run(&cfg, &case.scenario, SimOptions { seed, bus_latency_ms: 0 });
-    let report = Report::from_run(&run, seed, started.elapsed().as_secs_f64());
+    let wall = started.elapsed().as_secs_f64();
+    let report = match memo {
+        Some(m) => Report::from_run_with(&run, seed, wall, &|v, x| m.get(case, &cfg, v, x)),
+        None => Report::from_run(&run, seed, wall),
+    };
     (run, report)
 }
 
-/// The ideal stops of one comparison, remembered per case: the ideal
-/// depends on the vehicle, ECB and plant settings (the case's, the same for
-/// every controller and seed) and on the speed and position at which the
-/// pedal is applied, which are keyed to the bit. Worked out once per case
-/// instead of once per run; the result is the same to the bit.
+/// The bounds of the stops of one comparison or sweep, remembered per case
+/// and vehicle: they depend on the road, on the vehicle, ECB and plant
+/// settings (keyed by their exact `Debug` text, which prints every number
+/// to the bit) and on the speed and position at which the pedal is
+/// applied, which are keyed to the bit. Worked out once per case and
+/// vehicle instead of once per run; the result is the same to the bit.
 #[derive(Debug, Default)]
-struct IdealMemo(std::sync::Mutex<std::collections::HashMap<IdealKey, crate::metrics::Bounds>>);
+pub(crate) struct IdealMemo(std::sync::Mutex<std::collections::HashMap<IdealKey, crate::metrics::Bounds>>);
 
-/// Case name, and the speed and position at the pedal's application, as bits.
-type IdealKey = (String, u64, u64);
+/// Case name, the vehicle, ECB and plant settings, and the speed and
+/// position at the pedal's application, as bits.
+type IdealKey = (String, String, u64, u64);
 
 impl IdealMemo {
     fn get(&self, case: &Case, cfg: &Config, speed_mps: f64, position_m: f64) -> crate::metrics::Bounds {
-        let key = (case.name.clone(), speed_mps.to_bits(), position_m.to_bits());
+        let vehicle = format!("{:?}{:?}{:?}", cfg.vehicle, cfg.ecb, cfg.plant);
+        let key = (case.name.clone(), vehicle, speed_mps.to_bits(), position_m.to_bits());
         // A poisoned lock only means another run panicked; the map is still
         // whole (entries are inserted complete), so it is used as it is.
         if let Some(v) = self.0.lock().unwrap_or_else(|e| e.into_inner()).get(&key) {
             return *v;
         }
         // Computed outside the lock: two threads may both compute a case's
-        // ideal once, with the same result.
+        // bounds once, with the same result.
         let v = crate::metrics::bounds(cfg, &case.scenario.road, speed_mps, position_m);
         self.0.lock().unwrap_or_else(|e| e.into_inner()).insert(key, v);
         v
@@ -279,12 +297,7 @@ impl IdealMemo {
 
 fn run_one(plan: &Plan<'_>, memo: &IdealMemo, case: &Case, kind: ControllerKind, with_curves: bool) -> Outcome {
     let started = Instant::now();
-    let mut cfg = case.config(plan.base);
-    cfg.controller.abs.kind = kind;
-    let sim_started = Instant::now();
-    let run = sim::run(&cfg, &case.scenario, SimOptions { seed: plan.seed, bus_latency_ms: 0 });
-    let wall = sim_started.elapsed().as_secs_f64();
-    let report = Report::from_run_with(&run, plan.seed, wall, &|v, x| memo.get(case, &cfg, v, x));
+    let (run, report) = run_case_with(plan.base, case, kind, plan.seed, Some(memo));
     let row = Row::of(case, &run, &report);
     let curves = with_curves.then(|| curves(&run, kind.name()));
     Outcome { row, wall_s: started.elapsed().as_secs_f64(), curves, target_slip: run.config.controller.abs.target_slip }

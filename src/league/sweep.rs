@@ -3,7 +3,7 @@
 //! `abs-hil config` works), then the configuration is read back and
 //! validated, so a bad key or value is refused before anything runs.
 
-use super::compare::{run_case, Row};
+use super::compare::{run_case_with, IdealMemo, Row};
 use super::{progress, LeagueError};
 use crate::config::Config;
 use crate::matrix::Case;
@@ -138,11 +138,13 @@ pub struct SweepRow {
 pub fn run(grid: &[Point], cases: &[Case], seed: u64) -> Vec<SweepRow> {
     let jobs: Vec<(&Point, &Case)> = grid.iter().flat_map(|p| cases.iter().map(move |c| (p, c))).collect();
     let bar = progress(jobs.len(), "sweep");
+    let memo = IdealMemo::default();
     let rows: Vec<Row> = jobs
         .par_iter()
         .map(|(point, case)| {
             // The point's configuration carries the controller (and any swept kind).
-            let (run, report) = run_case(&point.config, case, point.config.controller.abs.kind, seed);
+            let kind = point.config.controller.abs.kind;
+            let (run, report) = run_case_with(&point.config, case, kind, seed, Some(&memo));
             bar.inc(1);
             Row::of(case, &run, &report)
         })
