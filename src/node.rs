@@ -278,6 +278,9 @@ pub struct ControllerNode {
     /// Times each input went stale (fresh, then older than the timeout):
     /// wheel speeds, currents, chassis.
     pub sensor_timeouts: [u64; 3],
+    /// Per input: the receive timestamp (bus clock) of its last accepted
+    /// frame, which bounds how many lost frames a counter may claim.
+    accepted_stamp: [Option<Duration>; 3],
     was_fresh: [bool; 3],
     /// Per input (speeds, currents, chassis): frames dropped as implausible.
     pub implausible: [u64; 3],
@@ -401,6 +404,7 @@ impl ControllerNode {
             degraded_ticks: 0,
             newest_sensor_timestamp: None,
             sensor_timeouts: [0; 3],
+            accepted_stamp: [None; 3],
             was_fresh: [false; 3],
             implausible: [0; 3],
             too_fast: [0; 3],
@@ -482,6 +486,9 @@ impl ControllerNode {
             Some(Decoded::Chassis(c)) => self.chassis = (fresh, c),
             _ => return,
         }
+        if let Some(input) = self.inputs.iter().position(|i| *i == id) {
+            self.accepted_stamp[input] = Some(rx.timestamp);
+        }
         self.newest_sensor_timestamp = Some(rx.timestamp);
     }
 
@@ -490,12 +497,29 @@ impl ControllerNode {
     /// far in one of its cycles as ours in as many milliseconds): the frames
     /// its counter says passed, or without a counter the time since the
     /// last one, times its cycle.
-    fn plausibility_cycles(&self, input: usize, outcome: E2eCheck, counted: bool, now: Tick) -> u8 {
+    ///
+    /// A counter is not authenticated: one random frame in 256 of a flood
+    /// has a valid CRC, and its counter may claim up to 14 lost frames,
+    /// which would widen the window 15 times (300 rad/s for a wheel speed:
+    /// any value). So the claim counts only as far as the time since the
+    /// last accepted frame allows, by its receive timestamp or by the tick
+    /// (whichever is later: a backlog read in one tick has the first, a bus
+    /// without timestamps the second), plus one cycle of jitter.
+    fn plausibility_cycles(&self, input: usize, outcome: E2eCheck, counted: bool, now: Tick, stamp: Duration) -> u8 {
         let cycle = self.input_cycles[input];
+        let cycles_in = |d: Duration| u8::try_from(d.as_micros().div_ceil(cycle.as_micros().max(1))).unwrap_or(u8::MAX);
+        let last = [self.speeds.0, self.currents.0, self.chassis.0][input].last;
         let frames = match outcome {
-            E2eCheck::OkSomeLost { lost } => lost.saturating_add(1),
+            E2eCheck::OkSomeLost { lost } => {
+                let claimed = lost.saturating_add(1);
+                let by_stamp = self.accepted_stamp[input].map(|t| stamp.saturating_sub(t));
+                let by_tick = last.map(|t| now.since(t));
+                match by_stamp.max(by_tick) {
+                    Some(elapsed) => claimed.min(cycles_in(elapsed).saturating_add(1)),
+                    None => claimed,
+                }
+            }
             _ if !counted => {
-                let last = [self.speeds.0, self.currents.0, self.chassis.0][input].last;
                 let since = last.map_or(cycle, |t| now.since(t).max(cycle));
                 u8::try_from(since.as_millis() / cycle.as_millis().max(1)).unwrap_or(u8::MAX)
             }
@@ -541,7 +565,7 @@ impl ControllerNode {
                 return None;
             }
         };
-        let cycles = self.plausibility_cycles(input, outcome, before.is_some(), now);
+        let cycles = self.plausibility_cycles(input, outcome, before.is_some(), now, rx.timestamp);
         let verdict = self.checks.verdict(&decoded, cycles, outcome.accepted());
         if let Some((w, d)) = self.checks.newly_failed.take() {
             let d = match (d, &decoded) {

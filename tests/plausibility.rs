@@ -197,6 +197,42 @@ fn a_late_sender_back_in_sequence_ends_the_resync_so_a_forged_counter_gap_is_ref
 }
 
 #[test]
+fn a_counter_claims_no_more_lost_frames_than_the_time_since_the_last_accepted_one() {
+    // In the middle of a stop, 1 ms after a genuine frame: a second
+    // sender's frames 60 rad/s above the true wheel speeds, with every
+    // counter value. A wheel moves at most 20 rad/s per cycle, so 60 is out
+    // of reach unless lost frames are claimed: the counters that claim 3 to
+    // 14 of them would widen the window to 80-300 rad/s. In the guest,
+    // under a random flood on 0x100 and host load, one such frame took the
+    // speed estimate up and the stop 19.5 % longer. The claim now counts
+    // only as far as the time since the last accepted frame allows (two
+    // cycles here), so every one of them is implausible.
+    let cfg = Config::default();
+    let sc = Scenario::load("wet-jennite").unwrap();
+    let true_omega = std::cell::Cell::new(0.0);
+    let mut max_est = 0.0_f64;
+    let (p, c) = drive(
+        &cfg,
+        &sc,
+        20_000,
+        |k| if k == 1500 { forged_every_counter(true_omega.get() + 60.0) } else { vec![] },
+        |_| vec![],
+        |k, p, c, _| {
+            if k == 1499 {
+                // The wheels roll at about 20 % slip under ABS.
+                true_omega.set(0.8 * p.truth().speed_mps / cfg.vehicle.wheel_radius_m);
+            }
+            if p.truth().speed_mps > 1.0 {
+                max_est = max_est.max(c.last.est_speed_mps - p.truth().speed_mps);
+            }
+        },
+    );
+    assert!(p.truth().stopped);
+    assert!(max_est < 2.0, "a forged frame took the speed estimate {max_est} m/s above the truth");
+    assert!(c.implausible[0] >= 14, "every forged counter but the next is implausible: {:?}", c.implausible);
+}
+
+#[test]
 fn a_forged_first_frame_does_not_seed_the_speed_estimate() {
     // A flood that was running before the nodes started: the controller's
     // very first wheel-speed frame is a second sender's, with a valid CRC.
