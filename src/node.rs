@@ -338,28 +338,23 @@ impl InputChecks {
     fn verdict(&mut self, d: &Decoded, cycles: u8, in_sequence: bool) -> Verdict {
         match d {
             Decoded::WheelSpeeds(s) => {
-                let (steps, range) = (&[pl::WHEEL_STEP_RADPS; 4], &[(0.0, f64::MAX); 4]);
                 let speeds = &s.speed_radps.0;
-                let (v, newly) = self.speed_channels.check(&mut self.speeds, speeds, cycles, steps, range, in_sequence);
+                let (v, newly) =
+                    self.speed_channels.check(&mut self.speeds, speeds, cycles, &pl::WHEEL_LIMITS, in_sequence);
                 self.newly_failed = newly.then(|| (failed_index(&self.speed_channels), Detection::SpeedSensor));
                 v
             }
             Decoded::EcbCurrents(c) => {
                 let max = self.current_max_a + pl::CURRENT_MARGIN_A;
-                let (steps, range) = (&[pl::CURRENT_STEP_A; 4], &[(0.0, max); 4]);
+                let limits = pl::Limits::linear([pl::CURRENT_STEP_A; 4], [(0.0, max); 4]);
                 let currents = &c.current_a.0;
                 let (v, newly) =
-                    self.current_channels.check(&mut self.currents, currents, cycles, steps, range, in_sequence);
+                    self.current_channels.check(&mut self.currents, currents, cycles, &limits, in_sequence);
                 // Classified by the coil monitor (node tick).
                 self.newly_failed = newly.then(|| (failed_index(&self.current_channels), Detection::CurrentSensor));
                 v
             }
-            Decoded::Chassis(c) => self.chassis.check(
-                &[c.long_accel_mps2, c.pedal],
-                cycles,
-                &[pl::ACCEL_STEP_MPS2, pl::PEDAL_STEP],
-                &[(-pl::ACCEL_MAX_MPS2, pl::ACCEL_MAX_MPS2), (0.0, 1.0005)],
-            ),
+            Decoded::Chassis(c) => self.chassis.check(&[c.long_accel_mps2, c.pedal], cycles, &pl::CHASSIS_LIMITS),
             _ => Verdict::Plausible,
         }
     }
@@ -529,6 +524,23 @@ impl ControllerNode {
         frames.max(1).saturating_mul(cycle_ms)
     }
 
+    /// Notes a channel the last verdict failed (a current that jumps on one
+    /// coil is classified: open, shorted or a sensor).
+    fn note_failed_channel(&mut self, decoded: &Decoded, now: Tick) {
+        if let Some((w, d)) = self.checks.newly_failed.take() {
+            let d = match (d, decoded) {
+                (Detection::CurrentSensor, Decoded::EcbCurrents(c)) => {
+                    let w = Wheel::ALL[w];
+                    let d = self.coils.classify(w, c.current_a[w]);
+                    self.coils.fail(w, d);
+                    d
+                }
+                _ => d,
+            };
+            self.detections.note(d, now.time());
+        }
+    }
+
     /// The checks of one input frame (`input` indexes [`CONTROLLER_INPUTS`]);
     /// the decoded frame if it may be used.
     fn check_input(&mut self, input: usize, rx: &Received, now: Tick) -> Option<Decoded> {
@@ -567,31 +579,30 @@ impl ControllerNode {
         };
         let cycles = self.plausibility_cycles(input, outcome, before.is_some(), now, rx.timestamp);
         let verdict = self.checks.verdict(&decoded, cycles, outcome.accepted());
-        if let Some((w, d)) = self.checks.newly_failed.take() {
-            let d = match (d, &decoded) {
-                // A current that jumps on one coil: open, shorted or a sensor.
-                (Detection::CurrentSensor, Decoded::EcbCurrents(c)) => {
-                    let w = Wheel::ALL[w];
-                    let d = self.coils.classify(w, c.current_a[w]);
-                    self.coils.fail(w, d);
-                    d
-                }
-                _ => d,
-            };
-            self.detections.note(d, now.time());
-        }
+        self.note_failed_channel(&decoded, now);
+        // A dropped frame's counter check is undone: a forged frame must not
+        // move the counter, or the genuine sender's next one would fail.
+        let undo = |node: &mut Self| {
+            if let (Some(e2e), Some(before)) = (node.rx.receiver(id), before) {
+                e2e.undo(before, outcome);
+            }
+        };
         match verdict {
             Verdict::Implausible => {
+                undo(self);
                 self.detections.note(Detection::Implausible, now.time());
-                if let (Some(e2e), Some(before)) = (self.rx.receiver(id), before) {
-                    e2e.undo(before, outcome);
-                }
                 self.implausible[input] += 1;
                 self.stats.implausible += 1;
                 self.checks.implausible_since_status = true;
                 return None;
             }
-            Verdict::Acquiring | Verdict::Plausible if !outcome.accepted() => {
+            // A change faster than a wheel turns: it waits for the next
+            // frame to confirm it, and is not counted.
+            Verdict::Held if outcome.accepted() => {
+                undo(self);
+                return None;
+            }
+            Verdict::Acquiring | Verdict::Plausible | Verdict::Held if !outcome.accepted() => {
                 // A valid CRC and plausible values on a repeated or
                 // out-of-sequence counter: a stuck sender, lost frames, or
                 // two senders' counters interleaving.
@@ -601,7 +612,7 @@ impl ControllerNode {
                 e2e_reject(self, Detection::CounterAnomaly);
                 return None;
             }
-            Verdict::Acquiring => return None,
+            Verdict::Acquiring | Verdict::Held => return None,
             Verdict::Plausible => {}
         }
         Some(decoded)

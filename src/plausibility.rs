@@ -7,7 +7,9 @@
 //! production ABS ECUs add is a check of each value against what physics
 //! allows since the last accepted one:
 //!
-//! - a wheel speed changes by at most [`WHEEL_STEP_RADPS`] per cycle;
+//! - a wheel speed changes by at most [`WHEEL_STEP_RADPS`] in its first
+//!   cycle and [`WHEEL_RATE_RADPS`] in each one after, and a change beyond
+//!   [`WHEEL_PROMPT_RADPS`] is used only once the next frame confirms it;
 //! - a coil current by at most [`CURRENT_STEP_A`] per cycle, and never beyond
 //!   what the supply can drive through the coil;
 //! - the accelerometer by at most [`ACCEL_STEP_MPS2`] per cycle, within
@@ -29,12 +31,44 @@
 //! instead of 28, and converging down taught it a bias that lengthened the
 //! stop by 9 %.)
 //!
+//! Why wheel speeds get more than a step per cycle: a window of 20 rad/s
+//! per cycle takes four random values with a chance of 1 in 700 at one
+//! cycle and almost surely after five (a sender 4 ms late: no timeout yet),
+//! and one forged wheel speed taken 6-30 m/s too high moves the speed
+//! estimate, which then trusts no slipping wheel until its next probe: in
+//! the QEMU guest a `cangen` flood lengthened a stop by 22 %, and an
+//! in-process run with such gaps and a valid-CRC frame every tick by up to
+//! 148 %. The window now grows by the rate a wheel sustains, and the one
+//! change a single frame may bring, a tone-wheel reading's jump, waits for
+//! the next frame to confirm it: a genuine reading is confirmed, random
+//! values are not.
+//!
 //! Second senders: a [`RateGuard`] per identifier lets frames through at
 //! one per cycle with a burst of [`RATE_BURST`]; more means another node
 //! sends on the identifier (or one babbles).
 
 /// Largest plausible change of a wheel speed reading in one 1 ms cycle.
 pub const WHEEL_STEP_RADPS: f64 = 20.0;
+/// Largest plausible further change of a wheel speed per further 1 ms
+/// cycle, once it has jumped by [`WHEEL_STEP_RADPS`]: 1.5 times the largest
+/// sustained change of `compare --set all` (over n cycles, at most
+/// 13.2 + 2 (n - 1) rad/s). A counter claiming lost frames, or a genuine
+/// gap, widens the window by this much per cycle, not by a whole step.
+pub const WHEEL_RATE_RADPS: f64 = 3.0;
+/// Largest change of a wheel speed in one cycle used at once; a larger one
+/// is held until the next frame confirms it. 4 frames in 100,000 of
+/// `compare --set all` change by more (tone-wheel readings of a wheel
+/// locking or spinning up: they wait 1 ms); four random values fall within
+/// it of the reference once in 27,000, and a value it lets through is at
+/// most 2.4 m/s off at the tire.
+pub const WHEEL_PROMPT_RADPS: f64 = 8.0;
+/// The wheel-speed limits.
+pub const WHEEL_LIMITS: Limits<4> = Limits {
+    step: [WHEEL_STEP_RADPS; 4],
+    rate: [WHEEL_RATE_RADPS; 4],
+    prompt: [WHEEL_PROMPT_RADPS; 4],
+    range: [(0.0, f64::MAX); 4],
+};
 /// Largest plausible change of a coil current reading in one cycle.
 pub const CURRENT_STEP_A: f64 = 4.0;
 /// Margin over the supply's current (V / R) for a current reading.
@@ -47,6 +81,9 @@ pub const ACCEL_MAX_MPS2: f64 = 19.6;
 /// Largest plausible change of the pedal reading in one cycle (full travel
 /// in 10 ms).
 pub const PEDAL_STEP: f64 = 0.1;
+/// The accelerometer and pedal limits (per cycle, nothing held).
+pub const CHASSIS_LIMITS: Limits<2> =
+    Limits::linear([ACCEL_STEP_MPS2, PEDAL_STEP], [(-ACCEL_MAX_MPS2, ACCEL_MAX_MPS2), (0.0, 1.0005)]);
 /// Frames of one identifier that may arrive in a burst above its cycle
 /// rate (arrivals bunch when a receiver wakes late).
 pub const RATE_BURST: f64 = 8.0;
@@ -96,6 +133,44 @@ pub enum Verdict {
     Implausible,
     /// No reference yet: kept as the candidate, not used.
     Acquiring,
+    /// Within the limits, but changed faster than a wheel can turn: held
+    /// until the next frame confirms it, not used until then.
+    Held,
+}
+
+/// The limits of one message's values (per millisecond: `cycles` below are
+/// milliseconds since the reference).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits<const N: usize> {
+    /// Largest change of each value in one millisecond: a reading's jump.
+    pub step: [f64; N],
+    /// Largest further change per further millisecond: the sustained rate.
+    pub rate: [f64; N],
+    /// Largest change in one millisecond that is used at once; a larger one
+    /// (within `step`) is held until the next frame confirms it. At or above
+    /// `step`, nothing is held.
+    pub prompt: [f64; N],
+    /// Each value's absolute range.
+    pub range: [(f64, f64); N],
+}
+
+impl<const N: usize> Limits<N> {
+    /// Limits that grow by `step` per millisecond and hold nothing.
+    pub const fn linear(step: [f64; N], range: [(f64, f64); N]) -> Self {
+        Self { step, rate: step, prompt: step, range }
+    }
+
+    fn window(&self, i: usize, cycles: u8) -> f64 {
+        self.step[i] + self.rate[i] * f64::from(cycles.max(1) - 1)
+    }
+
+    fn prompt_window(&self, i: usize, cycles: u8) -> f64 {
+        self.prompt[i].min(self.step[i]) + self.rate[i] * f64::from(cycles.max(1) - 1)
+    }
+
+    fn in_range(&self, values: &[f64; N]) -> bool {
+        values.iter().zip(&self.range).all(|(v, (lo, hi))| v.is_finite() && v >= lo && v <= hi)
+    }
 }
 
 /// The last accepted values of one message, the reference its next frame
@@ -104,23 +179,39 @@ pub enum Verdict {
 pub struct Reference<const N: usize> {
     accepted: Option<[f64; N]>,
     candidate: Option<[f64; N]>,
+    held: Option<[f64; N]>,
 }
 
 impl<const N: usize> Reference<N> {
-    /// Checks `values` against the reference, `cycles` after it, with the
-    /// largest change per cycle of each value in `step` and each value's
-    /// absolute range in `range`; updates the reference with a plausible
-    /// frame.
-    pub fn check(&mut self, values: &[f64; N], cycles: u8, step: &[f64; N], range: &[(f64, f64); N]) -> Verdict {
-        if values.iter().zip(range).any(|(v, (lo, hi))| !(v.is_finite() && v >= lo && v <= hi)) {
+    /// Checks `values` against the reference, `cycles` milliseconds after
+    /// it; updates the reference with a plausible frame.
+    ///
+    /// A value may move by `step` in the first millisecond (a reading's
+    /// jump) and by `rate` in each one after (what the physics sustains).
+    /// A frame that moves a value further than `prompt` in that time is held,
+    /// and used when the next frame lies within `prompt` of it: a genuine
+    /// jump is confirmed by the frame after it, a forged frame's random
+    /// values are not. Without a reference, two frames that agree within
+    /// one millisecond's `prompt` acquire it.
+    pub fn check(&mut self, values: &[f64; N], cycles: u8, limits: &Limits<N>) -> Verdict {
+        if !limits.in_range(values) {
             return Verdict::Implausible;
         }
-        let n = f64::from(cycles.max(1));
-        let near = |r: &[f64; N]| values.iter().zip(r).zip(step).all(|((v, r), s)| (v - r).abs() <= s * n);
+        let near = |r: &[f64; N], window: &dyn Fn(usize) -> f64| {
+            values.iter().zip(r).enumerate().all(|(i, (v, r))| (v - r).abs() <= window(i))
+        };
+        let loose = |i: usize| limits.window(i, cycles);
+        let prompt = |i: usize| limits.prompt_window(i, cycles);
+        let agree = |i: usize| limits.prompt_window(i, 1);
         match (self.accepted, self.candidate) {
-            (Some(r), _) if near(&r) => {}
+            (Some(r), _) if near(&r, &prompt) => {}
+            (Some(_), _) if self.held.is_some_and(|h| near(&h, &prompt)) => {}
+            (Some(r), _) if near(&r, &loose) => {
+                self.held = Some(*values);
+                return Verdict::Held;
+            }
             (Some(_), _) => return Verdict::Implausible,
-            (None, Some(c)) if near(&c) => {}
+            (None, Some(c)) if near(&c, &agree) => {}
             (None, _) => {
                 self.candidate = Some(*values);
                 return Verdict::Acquiring;
@@ -128,17 +219,17 @@ impl<const N: usize> Reference<N> {
         }
         self.accepted = Some(*values);
         self.candidate = None;
+        self.held = None;
         Verdict::Plausible
     }
 
     /// Per value: whether it breaks its range, or its step from the
     /// reference (none held: range only).
-    pub fn violations(&self, values: &[f64; N], cycles: u8, step: &[f64; N], range: &[(f64, f64); N]) -> [bool; N] {
-        let n = f64::from(cycles.max(1));
+    pub fn violations(&self, values: &[f64; N], cycles: u8, limits: &Limits<N>) -> [bool; N] {
         std::array::from_fn(|i| {
-            let (v, (lo, hi)) = (values[i], range[i]);
+            let (v, (lo, hi)) = (values[i], limits.range[i]);
             let out = !(v.is_finite() && v >= lo && v <= hi);
-            out || self.accepted.is_some_and(|r| (v - r[i]).abs() > step[i] * n)
+            out || self.accepted.is_some_and(|r| (v - r[i]).abs() > limits.window(i, cycles))
         })
     }
 
@@ -188,15 +279,14 @@ impl<const N: usize> Channels<N> {
         r: &mut Reference<N>,
         values: &[f64; N],
         cycles: u8,
-        step: &[f64; N],
-        range: &[(f64, f64); N],
+        limits: &Limits<N>,
         in_sequence: bool,
     ) -> (Verdict, bool) {
-        let bad = r.violations(values, cycles, step, range);
+        let bad = r.violations(values, cycles, limits);
         // A hit is a jump beyond one cycle's step whatever was lost between:
         // a frame dropped for a jump doubles the next one's allowance, which
         // a noisy channel would otherwise slip through.
-        let hits = r.violations(values, 1, step, range);
+        let hits = r.violations(values, 1, limits);
         let mut live = (0..N).filter(|i| hits[*i] && !self.failed[*i]);
         let (first, second) = (live.next(), live.next());
         let alone = |i: usize| in_sequence && first == Some(i) && second.is_none();
@@ -217,8 +307,10 @@ impl<const N: usize> Channels<N> {
         // their range): they no longer say anything.
         let reference = r.accepted();
         let masked: [f64; N] =
-            std::array::from_fn(|i| if self.failed[i] { reference.map_or(range[i].0, |a| a[i]) } else { values[i] });
-        (r.check(&masked, cycles, step, range), newly)
+            std::array::from_fn(
+                |i| if self.failed[i] { reference.map_or(limits.range[i].0, |a| a[i]) } else { values[i] },
+            );
+        (r.check(&masked, cycles, limits), newly)
     }
 }
 
@@ -254,17 +346,41 @@ mod tests {
     fn a_reference_is_acquired_from_two_agreeing_frames_and_rejects_jumps() {
         // At the start of a run, as after a timeout (`reset`).
         let mut r = Reference::<2>::default();
-        let step = [1.0, 1.0];
-        assert_eq!(r.check(&[10.0, 10.0], 1, &step, &[(0.0, 100.0); 2]), Verdict::Acquiring);
+        let l = &Limits::linear([1.0, 1.0], [(0.0, 100.0); 2]);
+        assert_eq!(r.check(&[10.0, 10.0], 1, l), Verdict::Acquiring);
         // A random frame replaces the candidate; two agreeing frames win.
-        assert_eq!(r.check(&[90.0, 3.0], 1, &step, &[(0.0, 100.0); 2]), Verdict::Acquiring);
-        assert_eq!(r.check(&[10.5, 10.0], 1, &step, &[(0.0, 100.0); 2]), Verdict::Acquiring);
-        assert_eq!(r.check(&[11.0, 10.5], 1, &step, &[(0.0, 100.0); 2]), Verdict::Plausible);
-        assert_eq!(r.check(&[50.0, 10.5], 1, &step, &[(0.0, 100.0); 2]), Verdict::Implausible);
+        assert_eq!(r.check(&[90.0, 3.0], 1, l), Verdict::Acquiring);
+        assert_eq!(r.check(&[10.5, 10.0], 1, l), Verdict::Acquiring);
+        assert_eq!(r.check(&[11.0, 10.5], 1, l), Verdict::Plausible);
+        assert_eq!(r.check(&[50.0, 10.5], 1, l), Verdict::Implausible);
         // Two cycles allow twice the step; the range is absolute.
-        assert_eq!(r.check(&[12.9, 10.5], 2, &step, &[(0.0, 100.0); 2]), Verdict::Plausible);
-        assert_eq!(r.check(&[12.9, f64::NAN], 1, &step, &[(0.0, 100.0); 2]), Verdict::Implausible);
-        assert_eq!(r.check(&[12.9, -1.0], 1, &step, &[(0.0, 100.0); 2]), Verdict::Implausible);
+        assert_eq!(r.check(&[12.9, 10.5], 2, l), Verdict::Plausible);
+        assert_eq!(r.check(&[12.9, f64::NAN], 1, l), Verdict::Implausible);
+        assert_eq!(r.check(&[12.9, -1.0], 1, l), Verdict::Implausible);
+    }
+
+    #[test]
+    fn a_gap_widens_the_window_by_the_rate_and_a_fast_change_waits_for_the_next_frame() {
+        let l = &Limits { step: [20.0], rate: [3.0], prompt: [4.0], range: [(0.0, 200.0)] };
+        let mut r = Reference::<1>::default();
+        assert_eq!(r.check(&[90.0], 1, l), Verdict::Acquiring);
+        assert_eq!(r.check(&[91.0], 1, l), Verdict::Plausible);
+        // Five cycles later: 20 + 4 x 3 = 32 rad/s at most (not 5 x 20).
+        assert_eq!(r.check(&[124.0], 5, l), Verdict::Implausible);
+        // A jump of 15 in one cycle is held; a frame that does not confirm it
+        // is judged against the reference (and itself held)...
+        assert_eq!(r.check(&[106.0], 1, l), Verdict::Held);
+        assert_eq!(r.check(&[76.0], 2, l), Verdict::Held);
+        assert_eq!(r.check(&[91.5], 3, l), Verdict::Plausible);
+        // ...one that does, is used.
+        assert_eq!(r.check(&[105.0], 1, l), Verdict::Held);
+        assert_eq!(r.check(&[104.0], 2, l), Verdict::Plausible);
+        assert_eq!(r.accepted(), Some([104.0]));
+        // Two agreeing frames acquire a reference only within `prompt`.
+        r.reset();
+        assert_eq!(r.check(&[90.0], 1, l), Verdict::Acquiring);
+        assert_eq!(r.check(&[100.0], 1, l), Verdict::Acquiring);
+        assert_eq!(r.check(&[103.5], 9, l), Verdict::Plausible);
     }
 
     #[test]

@@ -140,18 +140,34 @@ fn random_speed_frames_with_valid_crcs_are_dropped_as_implausible_and_flagged() 
 /// at `speed_radps`: whatever the plant's counter is, one of them claims
 /// any gap.
 fn forged_every_counter(speed_radps: f64) -> Vec<CanFrame> {
+    forged_every_counter_per_wheel([speed_radps; 4])
+}
+
+/// As [`forged_every_counter`], each wheel at its own speed.
+fn forged_every_counter_per_wheel(speed_radps: [f64; 4]) -> Vec<CanFrame> {
     (0..15u8)
         .map(|c| {
-            let raw = (speed_radps / 0.025).round() as u64;
             let mut w: u64 = u64::from(c) << 8;
-            for k in 0..4 {
-                w |= raw << (12 + 13 * k);
+            for (k, v) in speed_radps.iter().enumerate() {
+                w |= ((v / 0.025).round() as u64) << (12 + 13 * k);
             }
             let mut data = w.to_le_bytes();
             data[0] = abs_hil::can::e2e::crc(0x1100, &data);
             CanFrame::new(abs_hil::can::messages::WheelSpeeds::MESSAGE_ID, &data).unwrap()
         })
         .collect()
+}
+
+/// The wet-jennite stop with the plant's sensor frames `delay_ms` late
+/// from 1.0 s for 50 ms (a sender stalled, not lost).
+fn wet_jennite_with_sensors_late_ms(delay_ms: u32) -> Scenario {
+    let mut sc = Scenario::load("wet-jennite").unwrap();
+    let toml = format!(
+        "initial_speed_kph = 100\n[[road]]\nfrom_m = 0.0\nsurface = \"wet-jennite\"\n\
+         [[fault]]\nstart_s = 1.0\nduration_s = 0.05\nkind = \"delay\"\ndelay_ms = {delay_ms}\n"
+    );
+    sc.faults = Scenario::parse(&toml, std::path::Path::new("late.toml")).unwrap().faults;
+    sc
 }
 
 #[test]
@@ -164,14 +180,7 @@ fn a_late_sender_back_in_sequence_ends_the_resync_so_a_forged_counter_gap_is_ref
     // window widened by that claim if the resync had stayed open. Over
     // vcan one such frame took the speed estimate 9 m/s high for 1.5 s.
     let cfg = Config::default();
-    let mut sc = Scenario::load("wet-jennite").unwrap();
-    sc.faults = Scenario::parse(
-        "initial_speed_kph = 100\n[[road]]\nfrom_m = 0.0\nsurface = \"wet-jennite\"\n\
-         [[fault]]\nstart_s = 1.0\nduration_s = 0.05\nkind = \"delay\"\ndelay_ms = 8\n",
-        std::path::Path::new("late.toml"),
-    )
-    .unwrap()
-    .faults;
+    let sc = wet_jennite_with_sensors_late_ms(8);
     let true_omega = std::cell::Cell::new(0.0);
     let mut max_est = 0.0_f64;
     let (p, c) = drive(
@@ -230,6 +239,55 @@ fn a_counter_claims_no_more_lost_frames_than_the_time_since_the_last_accepted_on
     assert!(p.truth().stopped);
     assert!(max_est < 2.0, "a forged frame took the speed estimate {max_est} m/s above the truth");
     assert!(c.implausible[0] >= 14, "every forged counter but the next is implausible: {:?}", c.implausible);
+}
+
+/// A wet-jennite stop whose sensor frames run 4 ms late from 1.0 s (a
+/// sender stalled for less than the 5 ms timeout), with `forged` delivered
+/// at 1.003 s, the last tick of the gap, for the wheels' speed then; the
+/// largest amount by which the speed estimate ran above the truth.
+fn gap_then(forged: impl Fn([f64; 4]) -> Vec<CanFrame>) -> (f64, ControllerNode) {
+    let cfg = Config::default();
+    let sc = wet_jennite_with_sensors_late_ms(4);
+    let omega = std::cell::Cell::new([0.0; 4]);
+    let mut max_est = 0.0_f64;
+    let (p, c) = drive(
+        &cfg,
+        &sc,
+        20_000,
+        |k| if k == 1003 { forged(omega.get()) } else { vec![] },
+        |_| vec![],
+        |k, p, c, _| {
+            if k == 998 {
+                // The last frame before the gap was sent in tick 999.
+                omega.set(p.truth().omega_radps.0);
+            }
+            if p.truth().speed_mps > 1.0 {
+                max_est = max_est.max(c.last.est_speed_mps - p.truth().speed_mps);
+            }
+        },
+    );
+    assert!(p.truth().stopped);
+    (max_est, c)
+}
+
+#[test]
+fn after_a_gap_short_of_the_timeout_a_forged_frame_is_neither_taken_nor_let_move_the_estimate() {
+    // The gap is real: 4 ms since the last frame, so a counter claiming 3
+    // lost frames is believed. Frames 50 rad/s above the wheels (15 m/s at
+    // the tire) with every counter: beyond 20 + 3 x 3 rad/s, implausible
+    // (a window of 20 rad/s per cycle, 80-100 here, took them: in the
+    // guest that lifted the speed estimate and lengthened a flooded stop
+    // by 22 %).
+    let (max_est, c) = gap_then(|w| forged_every_counter_per_wheel(w.map(|w| w + 50.0)));
+    assert!(max_est < 1.0, "a forged frame took the speed estimate {max_est} m/s above the truth");
+    assert_eq!(c.sensor_timeouts, [0; 3], "the genuine frames were never refused for long");
+    assert!(c.implausible[0] >= 14, "{:?}", c.implausible);
+    // 25 rad/s above (7.5 m/s): within the window, but a change that fast
+    // waits for the next frame, and the genuine one does not confirm it.
+    let (max_est, c) = gap_then(|w| forged_every_counter_per_wheel(w.map(|w| w + 25.0)));
+    assert!(max_est < 1.0, "a held forged frame took the speed estimate {max_est} m/s above the truth");
+    assert_eq!(c.sensor_timeouts, [0; 3], "the genuine frames were never refused for long");
+    assert_eq!(c.counter_anomalies[0], 0, "the genuine frames stayed in sequence: {:?}", c.counter_anomalies);
 }
 
 #[test]

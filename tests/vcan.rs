@@ -962,11 +962,13 @@ fn a_random_flood_on_wheel_speeds_is_rejected_flagged_and_the_stop_completes() {
 
 /// Issue 10's acceptance for the flood: `cangen -g 1` and `-g 2` on 0x100
 /// (1000 and 500 random frames a second) change the stop by less than 5 %
-/// and lock no wheel. Until two fixes it failed in the guest (+19-133 %,
+/// and lock no wheel. Until three fixes it failed in the guest (+19-133 %,
 /// locks of seconds): a run's first frame was taken unchecked (a forged one
-/// seeded the speed estimate), and a late sender back in sequence left the
+/// seeded the speed estimate); a late sender back in sequence left the
 /// E2E resync open (a forged counter could then claim any gap and widen
-/// the plausibility window); tests/plausibility.rs has both in process.
+/// the plausibility window); and a sender a few ms late (no timeout) left
+/// a window of 20 rad/s per ms that a forged frame passed (+22 %, once in
+/// a few runs). tests/plausibility.rs has all three in process.
 #[test]
 fn a_random_flood_on_wheel_speeds_changes_the_stop_by_less_than_5_percent_and_locks_no_wheel() {
     require_vcan();

@@ -114,7 +114,9 @@ pub struct E2eStats {
     /// Frames dropped for a counter jump beyond the allowed gap.
     pub sequence_errors: u64,
     /// Frames whose check was undone ([`E2eReceiver::undo`]): they passed
-    /// or failed the counter check but their values could not be true.
+    /// or failed the counter check but their values could not be true, or
+    /// changed so fast that they wait for the next frame to confirm them
+    /// (`plausibility::Verdict::Held`; the frame after one counts it lost).
     pub implausible: u64,
 }
 
