@@ -438,6 +438,11 @@ impl ControllerNode {
         self.state
     }
 
+    /// Whether every input was within its timeout at the last tick.
+    pub fn inputs_fresh(&self) -> bool {
+        self.was_fresh.iter().all(|f| *f)
+    }
+
     /// Per wheel, the channel fault latched for the run, if any: a coil
     /// switched off (`EcbOpen`, `EcbShort`), a current sensor taken as
     /// invalid (`CurrentSensor`), a speed sensor failed (`SpeedSensor`,

@@ -518,8 +518,10 @@ fn the_controller_survives_the_interface_going_down_and_up() {
     ip("down");
     ctrl.wait_for("link down", |l| l.contains("CAN link down"));
     ip("up");
-    // Back to normal: the socket reopens, sensor frames flow again and the
-    // faults clear (the two lines may come in either order).
+    // Back to normal: the socket reopens and fresh sensor frames flow again
+    // on every input (the two lines may come in either order). Not "every
+    // fault clear": a guest stall at the flap may latch a coil fault for
+    // the run, which the flap does not undo.
     let (reopened, back) = ("CAN link reopened", "sensors back");
     let first = ctrl.wait_for("reopen or recovery", |l| l.contains(reopened) || l.contains(back));
     let other = if first.contains(reopened) { back } else { reopened };

@@ -82,6 +82,8 @@ pub struct ControllerSnapshot {
     pub rejected: u64,
     /// Sensor timeouts so far (speeds, currents, chassis).
     pub sensor_timeouts: [u64; 3],
+    /// Whether every input is within its timeout.
+    pub inputs_fresh: bool,
     /// Socket counts.
     pub socket: SocketStats,
 }
@@ -146,6 +148,7 @@ impl RtNode for ControllerRt {
             rearms: n.rearms,
             rejected: n.stats.rejected(),
             sensor_timeouts: n.sensor_timeouts,
+            inputs_fresh: n.inputs_fresh(),
             socket,
         }
     }
@@ -193,8 +196,17 @@ impl Snapshot for ControllerSnapshot {
                 tracing::warn!("wheel {}: {} latched for the run: {reaction} (docs/scenarios.md)", w.name(), d.name());
             }
         }
+        // A timeout that ended, also one that began and ended between two
+        // snapshots.
+        let timed_out = self.sensor_timeouts.iter().any(|t| *t > 0);
+        let ended = !prev.inputs_fresh || self.sensor_timeouts != prev.sensor_timeouts;
+        if timed_out && ended && self.inputs_fresh && self.state != NodeState::Idle {
+            // What a timeout ends, whatever else is still flagged (a coil
+            // fault latched for the run keeps `faults` set).
+            tracing::info!("sensors back: fresh frames on every input");
+        }
         if prev.faults.any() && !self.faults.any() && self.state != NodeState::Idle {
-            tracing::info!("sensors back: degraded mode left");
+            tracing::info!("faults clear: degraded mode left");
         }
         log_link(&self.socket, &prev.socket);
     }
@@ -384,5 +396,56 @@ mod tests {
         // Without the trigger the node says so, and the runner ticks it at
         // its deadlines.
         assert_eq!(ControllerRt::free_running(ControllerNode::new(&cfg)).trigger_window(), None);
+    }
+}
+
+#[cfg(test)]
+mod log_tests {
+    use super::*;
+    use std::sync::{Arc, Mutex};
+
+    /// What `log_changes(prev)` logs, as text.
+    fn logged(now: &ControllerSnapshot, prev: &ControllerSnapshot) -> String {
+        let buf = Arc::new(Mutex::new(Vec::<u8>::new()));
+        let sink = buf.clone();
+        let subscriber =
+            tracing_subscriber::fmt().with_writer(move || Sink(sink.clone())).with_ansi(false).without_time().finish();
+        tracing::subscriber::with_default(subscriber, || now.log_changes(prev));
+        let text = String::from_utf8_lossy(&buf.lock().unwrap()).into_owned();
+        text
+    }
+
+    struct Sink(Arc<Mutex<Vec<u8>>>);
+
+    impl std::io::Write for Sink {
+        fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+            self.0.lock().unwrap().extend_from_slice(b);
+            Ok(b.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn the_end_of_a_timeout_is_logged_though_a_latched_coil_fault_keeps_a_flag_set() {
+        let running = ControllerSnapshot { state: NodeState::Running, inputs_fresh: true, ..Default::default() };
+        let mut stale = running;
+        stale.inputs_fresh = false;
+        stale.sensor_timeouts = [1, 1, 1];
+        let mut back = stale;
+        back.inputs_fresh = true;
+        // The link flap's guest stall latched a coil fault: a flag stays set.
+        back.faults.wheel.0[2] = true;
+        stale.faults.wheel.0[2] = true;
+        let text = logged(&back, &stale);
+        assert!(text.contains("sensors back: fresh frames on every input"), "{text}");
+        assert!(!text.contains("degraded mode left"), "{text}");
+        // A timeout that began and ended between two snapshots.
+        let mut brief = running;
+        brief.sensor_timeouts = [1, 0, 0];
+        assert!(logged(&brief, &running).contains("sensors back"));
+        // At the start of a run, nothing of sensors coming back.
+        assert!(!logged(&running, &ControllerSnapshot::initial()).contains("sensors back"));
     }
 }
