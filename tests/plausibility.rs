@@ -179,26 +179,8 @@ fn a_late_sender_back_in_sequence_ends_the_resync_so_a_forged_counter_gap_is_ref
     // ones that claim four or more lost frames would pass a plausibility
     // window widened by that claim if the resync had stayed open. Over
     // vcan one such frame took the speed estimate 9 m/s high for 1.5 s.
-    let cfg = Config::default();
     let sc = wet_jennite_with_sensors_late_ms(8);
-    let true_omega = std::cell::Cell::new(0.0);
-    let mut max_est = 0.0_f64;
-    let (p, c) = drive(
-        &cfg,
-        &sc,
-        20_000,
-        |k| if k == 1150 { forged_every_counter(true_omega.get() + 100.0) } else { vec![] },
-        |_| vec![],
-        |k, p, c, _| {
-            if k == 1149 {
-                // The wheels roll at about 20 % slip under ABS.
-                true_omega.set(0.8 * p.truth().speed_mps / cfg.vehicle.wheel_radius_m);
-            }
-            if p.truth().speed_mps > 1.0 {
-                max_est = max_est.max(c.last.est_speed_mps - p.truth().speed_mps);
-            }
-        },
-    );
+    let (max_est, p, c) = forged_burst(&sc, 1149, 1150, |w| forged_every_counter_per_wheel(w.map(|w| w + 100.0)));
     assert!(p.truth().stopped);
     assert!(c.sensor_timeouts[0] >= 1, "the delay must time the speeds out: {:?}", c.sensor_timeouts);
     assert!(max_est < 2.0, "a forged frame took the speed estimate {max_est} m/s above the truth");
@@ -209,56 +191,40 @@ fn a_late_sender_back_in_sequence_ends_the_resync_so_a_forged_counter_gap_is_ref
 fn a_counter_claims_no_more_lost_frames_than_the_time_since_the_last_accepted_one() {
     // In the middle of a stop, 1 ms after a genuine frame: a second
     // sender's frames 60 rad/s above the true wheel speeds, with every
-    // counter value. A wheel moves at most 20 rad/s per cycle, so 60 is out
-    // of reach unless lost frames are claimed: the counters that claim 3 to
-    // 14 of them would widen the window to 80-300 rad/s. In the guest,
-    // under a random flood on 0x100 and host load, one such frame took the
-    // speed estimate up and the stop 19.5 % longer. The claim now counts
-    // only as far as the time since the last accepted frame allows (two
-    // cycles here), so every one of them is implausible.
-    let cfg = Config::default();
+    // counter value. 60 is out of reach unless lost frames are claimed:
+    // with a window of 20 rad/s per cycle, the counters that claim 3 to 14
+    // of them widened it to 80-300 rad/s. In the guest, under a random
+    // flood on 0x100 and host load, one such frame took the speed estimate
+    // up and the stop 19.5 % longer. The claim now counts only as far as
+    // the time since the last accepted frame allows (two cycles here), and
+    // a claimed cycle adds 3 rad/s, not 20, so every one is implausible.
     let sc = Scenario::load("wet-jennite").unwrap();
-    let true_omega = std::cell::Cell::new(0.0);
-    let mut max_est = 0.0_f64;
-    let (p, c) = drive(
-        &cfg,
-        &sc,
-        20_000,
-        |k| if k == 1500 { forged_every_counter(true_omega.get() + 60.0) } else { vec![] },
-        |_| vec![],
-        |k, p, c, _| {
-            if k == 1499 {
-                // The wheels roll at about 20 % slip under ABS.
-                true_omega.set(0.8 * p.truth().speed_mps / cfg.vehicle.wheel_radius_m);
-            }
-            if p.truth().speed_mps > 1.0 {
-                max_est = max_est.max(c.last.est_speed_mps - p.truth().speed_mps);
-            }
-        },
-    );
+    let (max_est, p, c) = forged_burst(&sc, 1499, 1500, |w| forged_every_counter_per_wheel(w.map(|w| w + 60.0)));
     assert!(p.truth().stopped);
     assert!(max_est < 2.0, "a forged frame took the speed estimate {max_est} m/s above the truth");
     assert!(c.implausible[0] >= 14, "every forged counter but the next is implausible: {:?}", c.implausible);
 }
 
-/// A wet-jennite stop whose sensor frames run 4 ms late from 1.0 s (a
-/// sender stalled for less than the 5 ms timeout), with `forged` delivered
-/// at 1.003 s, the last tick of the gap, for the wheels' speed then; the
-/// largest amount by which the speed estimate ran above the truth.
-fn gap_then(forged: impl Fn([f64; 4]) -> Vec<CanFrame>) -> (f64, ControllerNode) {
-    let cfg = Config::default();
-    let sc = wet_jennite_with_sensors_late_ms(4);
+/// A stop of `sc` with `forged(omega)` delivered to the controller in tick
+/// `at`, `omega` being the wheels' true speeds in tick `seen_at`; the
+/// largest amount by which the speed estimate ran above the truth, and
+/// both nodes at the end.
+fn forged_burst(
+    sc: &Scenario,
+    seen_at: u64,
+    at: u64,
+    forged: impl Fn([f64; 4]) -> Vec<CanFrame>,
+) -> (f64, PlantNode, ControllerNode) {
     let omega = std::cell::Cell::new([0.0; 4]);
     let mut max_est = 0.0_f64;
     let (p, c) = drive(
-        &cfg,
-        &sc,
+        &Config::default(),
+        sc,
         20_000,
-        |k| if k == 1003 { forged(omega.get()) } else { vec![] },
+        |k| if k == at { forged(omega.get()) } else { vec![] },
         |_| vec![],
         |k, p, c, _| {
-            if k == 998 {
-                // The last frame before the gap was sent in tick 999.
+            if k == seen_at {
                 omega.set(p.truth().omega_radps.0);
             }
             if p.truth().speed_mps > 1.0 {
@@ -266,6 +232,15 @@ fn gap_then(forged: impl Fn([f64; 4]) -> Vec<CanFrame>) -> (f64, ControllerNode)
             }
         },
     );
+    (max_est, p, c)
+}
+
+/// A wet-jennite stop whose sensor frames run 4 ms late from 1.0 s (a
+/// sender stalled for less than the 5 ms timeout), with `forged` delivered
+/// at 1.003 s, the last tick of the gap, for the wheels' speeds of the
+/// last frame before it (sent in tick 999).
+fn gap_then(forged: impl Fn([f64; 4]) -> Vec<CanFrame>) -> (f64, ControllerNode) {
+    let (max_est, p, c) = forged_burst(&wet_jennite_with_sensors_late_ms(4), 998, 1003, forged);
     assert!(p.truth().stopped);
     (max_est, c)
 }
