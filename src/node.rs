@@ -284,6 +284,9 @@ pub struct ControllerNode {
     was_fresh: [bool; 3],
     /// Per input (speeds, currents, chassis): frames dropped as implausible.
     pub implausible: [u64; 3],
+    /// Per input: frames held for the next one to confirm
+    /// (`plausibility::Verdict::Held`; a genuine one is used with it).
+    pub held: [u64; 3],
     /// Per input: frames beyond the cycle rate (a second sender).
     pub too_fast: [u64; 3],
     /// Per input: valid-CRC frames with a repeated or out-of-sequence counter.
@@ -402,6 +405,7 @@ impl ControllerNode {
             accepted_stamp: [None; 3],
             was_fresh: [false; 3],
             implausible: [0; 3],
+            held: [0; 3],
             too_fast: [0; 3],
             counter_anomalies: [0; 3],
             detections: Detections::default(),
@@ -605,6 +609,7 @@ impl ControllerNode {
             // frame to confirm it, and is not counted.
             Verdict::Held if outcome.accepted() => {
                 undo(self);
+                self.held[input] += 1;
                 return None;
             }
             Verdict::Acquiring | Verdict::Plausible | Verdict::Held if !outcome.accepted() => {

@@ -213,6 +213,10 @@ pub struct NodeRunStats {
     /// currents, chassis); plant: duty frames out of range.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub implausible: Option<[u64; 3]>,
+    /// Controller: frames held for the next one to confirm, per input (a
+    /// change faster than a wheel turns; src/plausibility.rs).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub held: Option<[u64; 3]>,
     /// Frames beyond their identifier's cycle rate (a second sender), per
     /// input (controller) or of the duty (plant, first entry).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -279,6 +283,9 @@ impl NodeRunStats {
                 "  plausibility          implausible {}/{}/{}, too fast {}/{}/{}, counter anomalies {}/{}/{}\n",
                 i[0], i[1], i[2], f[0], f[1], f[2], c[0], c[1], c[2]
             );
+        }
+        if let Some(h) = self.held {
+            s += &format!("  plausibility          held for confirmation {}/{}/{}\n", h[0], h[1], h[2]);
         }
         if let Some(u) = self.unexpected_sender {
             s += &format!("  plausibility          {u} logging frames from an unexpected sender\n");

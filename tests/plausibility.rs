@@ -261,6 +261,7 @@ fn after_a_gap_short_of_the_timeout_a_forged_frame_is_neither_taken_nor_let_move
     // waits for the next frame, and the genuine one does not confirm it.
     let (max_est, c) = gap_then(|w| forged_every_counter_per_wheel(w.map(|w| w + 25.0)));
     assert!(max_est < 1.0, "a held forged frame took the speed estimate {max_est} m/s above the truth");
+    assert!(c.held[0] >= 1, "the forged frames within the window were held: {:?}", c.held);
     assert_eq!(c.sensor_timeouts, [0; 3], "the genuine frames were never refused for long");
     assert_eq!(c.counter_anomalies[0], 0, "the genuine frames stayed in sequence: {:?}", c.counter_anomalies);
 }

@@ -932,12 +932,13 @@ fn flooded_stop(gap: &str, clean: &serde_json::Value) -> serde_json::Value {
     let c = &r["hil"]["controller"];
     println!(
         "flood cangen -g {gap} on 0x100: {d:.2} m against {d0:.2} m without ({:+.2} %); lock s {:?}; \
-         controller: rejected by E2E {}, implausible {}, too fast {}, counter anomalies {}, sensor timeouts {}, \
-         degraded ticks {}, missed deadlines {} (clean run: {})",
+         controller: rejected by E2E {}, implausible {}, held {}, too fast {}, counter anomalies {}, \
+         sensor timeouts {}, degraded ticks {}, missed deadlines {} (clean run: {})",
         (d / d0 - 1.0) * 100.0,
         wheels(&r, "lock_time_s"),
         c["rejected_e2e"],
         c["implausible"],
+        c["held"],
         c["too_fast"],
         c["counter_anomalies"],
         c["sensor_timeouts"],

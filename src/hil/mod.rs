@@ -174,6 +174,7 @@ fn controller_stats<B: CanBus>(o: &NodeOptions, f: &Finished<ControllerRt, B>, h
         degraded_ticks: Some(node.degraded_ticks),
         ticks_with_inputs: Some(f.node.ticks_with_inputs),
         implausible: Some(node.implausible),
+        held: Some(node.held),
         too_fast: Some(node.too_fast),
         counter_anomalies: Some(node.counter_anomalies),
         ..node_stats(o, f, &node.stats, h)
