@@ -68,6 +68,7 @@ pub const WHEEL_LIMITS: Limits<4> = Limits {
     rate: [WHEEL_RATE_RADPS; 4],
     prompt: [WHEEL_PROMPT_RADPS; 4],
     range: [(0.0, f64::MAX); 4],
+    cycle_ms: 1,
 };
 /// Largest plausible change of a coil current reading in one cycle.
 pub const CURRENT_STEP_A: f64 = 4.0;
@@ -152,12 +153,15 @@ pub struct Limits<const N: usize> {
     pub prompt: [f64; N],
     /// Each value's absolute range.
     pub range: [(f64, f64); N],
+    /// The message's cycle time in milliseconds: two consecutive frames
+    /// acquire a reference when they agree within `prompt` over it.
+    pub cycle_ms: u8,
 }
 
 impl<const N: usize> Limits<N> {
     /// Limits that grow by `step` per millisecond and hold nothing.
     pub const fn linear(step: [f64; N], range: [(f64, f64); N]) -> Self {
-        Self { step, rate: step, prompt: step, range }
+        Self { step, rate: step, prompt: step, range, cycle_ms: 1 }
     }
 
     fn window(&self, i: usize, cycles: u8) -> f64 {
@@ -192,7 +196,7 @@ impl<const N: usize> Reference<N> {
     /// and used when the next frame lies within `prompt` of it: a genuine
     /// jump is confirmed by the frame after it, a forged frame's random
     /// values are not. Without a reference, two frames that agree within
-    /// one millisecond's `prompt` acquire it.
+    /// one cycle's `prompt` acquire it.
     pub fn check(&mut self, values: &[f64; N], cycles: u8, limits: &Limits<N>) -> Verdict {
         if !limits.in_range(values) {
             return Verdict::Implausible;
@@ -202,7 +206,7 @@ impl<const N: usize> Reference<N> {
         };
         let loose = |i: usize| limits.window(i, cycles);
         let prompt = |i: usize| limits.prompt_window(i, cycles);
-        let agree = |i: usize| limits.prompt_window(i, 1);
+        let agree = |i: usize| limits.prompt_window(i, limits.cycle_ms);
         match (self.accepted, self.candidate) {
             (Some(r), _) if near(&r, &prompt) => {}
             (Some(_), _) if self.held.is_some_and(|h| near(&h, &prompt)) => {}
@@ -361,7 +365,7 @@ mod tests {
 
     #[test]
     fn a_gap_widens_the_window_by_the_rate_and_a_fast_change_waits_for_the_next_frame() {
-        let l = &Limits { step: [20.0], rate: [3.0], prompt: [4.0], range: [(0.0, 200.0)] };
+        let l = &Limits { step: [20.0], rate: [3.0], prompt: [4.0], range: [(0.0, 200.0)], cycle_ms: 1 };
         let mut r = Reference::<1>::default();
         assert_eq!(r.check(&[90.0], 1, l), Verdict::Acquiring);
         assert_eq!(r.check(&[91.0], 1, l), Verdict::Plausible);
@@ -381,6 +385,12 @@ mod tests {
         assert_eq!(r.check(&[90.0], 1, l), Verdict::Acquiring);
         assert_eq!(r.check(&[100.0], 1, l), Verdict::Acquiring);
         assert_eq!(r.check(&[103.5], 9, l), Verdict::Plausible);
+        // A rig whose frames come every 10 ms: two frames agree within
+        // 4 + 3 x 9 = 31 rad/s.
+        let slow = &Limits { cycle_ms: 10, ..*l };
+        r.reset();
+        assert_eq!(r.check(&[90.0], 10, slow), Verdict::Acquiring);
+        assert_eq!(r.check(&[115.0], 10, slow), Verdict::Plausible);
     }
 
     #[test]
