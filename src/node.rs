@@ -205,15 +205,15 @@ fn timeout_for(configured: Duration, cycle: Duration) -> Duration {
 
 /// The controller's coil monitor (current frames every `currents_cycles`
 /// ticks) and input checks, from its actuator calibration.
-fn monitors(cfg: &Config, currents_cycles: usize, speeds_cycle: Duration) -> (CoilMonitor, InputChecks) {
+fn monitors(cfg: &Config, currents_cycles: usize, input_cycles: [Duration; 3]) -> (CoilMonitor, InputChecks) {
     let a = &cfg.controller.actuator;
     // The supply through the coil: the largest current a coil can carry.
     let full_a = a.supply_voltage_v / a.coil_resistance_ohm.max(1e-6);
     // kp = L w and ki = R w (actuator calibration): L / R = kp / ki.
     let tau_s = a.kp_v_per_a / a.ki_v_per_as.max(1e-9);
     let coils = CoilMonitor::new(full_a, tau_s, 1e-3, currents_cycles);
-    let wheel_cycle_ms = u8::try_from(speeds_cycle.as_millis().max(1)).unwrap_or(u8::MAX);
-    (coils, InputChecks { current_max_a: full_a, wheel_cycle_ms, ..InputChecks::default() })
+    let cycle_ms = input_cycles.map(|c| u8::try_from(c.as_millis().max(1)).unwrap_or(u8::MAX));
+    (coils, InputChecks { current_max_a: full_a, cycle_ms, ..InputChecks::default() })
 }
 
 /// The groups the controller reads, in the order of its per-input counters.
@@ -324,9 +324,9 @@ struct InputChecks {
     newly_failed: Option<(usize, Detection)>,
     /// Largest plausible coil current (the supply through the coil).
     current_max_a: f64,
-    /// The rig's wheel-speed cycle in ms (what two frames that acquire a
+    /// Each input's cycle on the rig in ms (what two frames that acquire a
     /// reference are apart).
-    wheel_cycle_ms: u8,
+    cycle_ms: [u8; 3],
     implausible_since_status: bool,
     too_fast_since_status: bool,
     anomalies_since_status: u32,
@@ -346,14 +346,17 @@ impl InputChecks {
         match d {
             Decoded::WheelSpeeds(s) => {
                 let speeds = &s.speed_radps.0;
-                let limits = pl::Limits { cycle_ms: self.wheel_cycle_ms.max(1), ..pl::WHEEL_LIMITS };
+                let limits = pl::Limits { cycle_ms: self.cycle_ms[0].max(1), ..pl::WHEEL_LIMITS };
                 let (v, newly) = self.speed_channels.check(&mut self.speeds, speeds, cycles, &limits, in_sequence);
                 self.newly_failed = newly.then(|| (failed_index(&self.speed_channels), Detection::SpeedSensor));
                 v
             }
             Decoded::EcbCurrents(c) => {
                 let max = self.current_max_a + pl::CURRENT_MARGIN_A;
-                let limits = pl::Limits::linear([pl::CURRENT_STEP_A; 4], [(0.0, max); 4]);
+                let limits = pl::Limits {
+                    cycle_ms: self.cycle_ms[1].max(1),
+                    ..pl::Limits::linear([pl::CURRENT_STEP_A; 4], [(0.0, max); 4])
+                };
                 let currents = &c.current_a.0;
                 let (v, newly) =
                     self.current_channels.check(&mut self.currents, currents, cycles, &limits, in_sequence);
@@ -361,7 +364,10 @@ impl InputChecks {
                 self.newly_failed = newly.then(|| (failed_index(&self.current_channels), Detection::CurrentSensor));
                 v
             }
-            Decoded::Chassis(c) => self.chassis.check(&[c.long_accel_mps2, c.pedal], cycles, &pl::CHASSIS_LIMITS),
+            Decoded::Chassis(c) => {
+                let limits = pl::Limits { cycle_ms: self.cycle_ms[2].max(1), ..pl::CHASSIS_LIMITS };
+                self.chassis.check(&[c.long_accel_mps2, c.pedal], cycles, &limits)
+            }
             _ => Verdict::Plausible,
         }
     }
@@ -384,7 +390,7 @@ impl ControllerNode {
         // without them, so the fallback identifier is never used.
         let inputs = CONTROLLER_INPUTS.map(|g| rig.id_of(g).map_or((u32::MAX, true), key_of));
         let currents_cycles = input_cycles[1].as_millis().clamp(1, 64) as usize;
-        let (coils, checks) = monitors(cfg, currents_cycles, input_cycles[0]);
+        let (coils, checks) = monitors(cfg, currents_cycles, input_cycles);
         Self {
             ctrl: Controller::new(&cfg.controller),
             state: NodeState::Idle,
