@@ -616,7 +616,7 @@ impl ControllerNode {
                 return None;
             }
             // A change faster than a wheel turns: it waits for the next
-            // frame to confirm it, and is not counted.
+            // frame to confirm it, counted apart (`held`), with no flag.
             Verdict::Held if outcome.accepted() => {
                 undo(self);
                 self.held[input] += 1;
