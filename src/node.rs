@@ -539,8 +539,7 @@ impl ControllerNode {
             }
             _ => 1,
         };
-        let cycle_ms = u8::try_from(cycle.as_millis().max(1)).unwrap_or(u8::MAX);
-        frames.max(1).saturating_mul(cycle_ms)
+        frames.max(1).saturating_mul(self.checks.cycle_ms[input].max(1))
     }
 
     /// Notes a channel the last verdict failed (a current that jumps on one

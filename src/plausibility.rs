@@ -173,7 +173,12 @@ impl<const N: usize> Limits<N> {
     }
 
     fn in_range(&self, values: &[f64; N]) -> bool {
-        values.iter().zip(&self.range).all(|(v, (lo, hi))| v.is_finite() && v >= lo && v <= hi)
+        values.iter().enumerate().all(|(i, v)| self.value_in_range(i, *v))
+    }
+
+    fn value_in_range(&self, i: usize, v: f64) -> bool {
+        let (lo, hi) = self.range[i];
+        v.is_finite() && v >= lo && v <= hi
     }
 }
 
@@ -231,9 +236,8 @@ impl<const N: usize> Reference<N> {
     /// reference (none held: range only).
     pub fn violations(&self, values: &[f64; N], cycles: u8, limits: &Limits<N>) -> [bool; N] {
         std::array::from_fn(|i| {
-            let (v, (lo, hi)) = (values[i], limits.range[i]);
-            let out = !(v.is_finite() && v >= lo && v <= hi);
-            out || self.accepted.is_some_and(|r| (v - r[i]).abs() > limits.window(i, cycles))
+            let v = values[i];
+            !limits.value_in_range(i, v) || self.accepted.is_some_and(|r| (v - r[i]).abs() > limits.window(i, cycles))
         })
     }
 
