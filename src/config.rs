@@ -189,6 +189,7 @@ pub const CONTROLLER_RANGES: &[Range] = &[
     Range::closed("controller.abs.stable_slope", -10.0, 100.0, ""),
     Range::closed("controller.abs.entry_slip_hard", 0.0, 1.0, ""),
     Range::closed("controller.abs.slip_lead_s", 0.0, 0.1, "s"),
+    Range::closed("controller.abs.reach_gain", 0.0, 1000.0, "1/s"),
     Range::closed("controller.actuator.supply_voltage_v", 6.0, 60.0, "V"),
     Range::closed("controller.actuator.coil_resistance_ohm", 0.1, 50.0, "ohm"),
     Range::above("controller.actuator.kp_v_per_a", 0.0, 1000.0, "V/A"),

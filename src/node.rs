@@ -391,8 +391,10 @@ impl ControllerNode {
         let inputs = CONTROLLER_INPUTS.map(|g| rig.id_of(g).map_or((u32::MAX, true), key_of));
         let currents_cycles = input_cycles[1].as_millis().clamp(1, 64) as usize;
         let (coils, checks) = monitors(cfg, currents_cycles, input_cycles);
+        let mut ctrl = Controller::new(&cfg.controller);
+        ctrl.set_wheel_speed_cycle(input_cycles[0]);
         Self {
-            ctrl: Controller::new(&cfg.controller),
+            ctrl,
             state: NodeState::Idle,
             codec: Codec { rig },
             inputs,

@@ -79,9 +79,9 @@ fn smc_keeps_wheels_unlocked_across_mu_jumps_and_split_mu() {
 fn a_high_to_low_jump_at_50_kmh_is_released_before_the_wheel_locks() {
     // Dry asphalt to snow: the friction estimate believes the drop as soon
     // as the slip runs past the boundary layer (it locked 0.116 s with the
-    // 25 ms fall filter alone). Dry asphalt to ice still locks (0.16 s
-    // against 0.31 s before; issue 7, open): it is held to half its old
-    // lock time.
+    // 25 ms fall filter alone). Dry asphalt to ice still locks (0.14-0.15 s
+    // against 0.31 s before the release track and 0.16-0.20 s before the
+    // reaching term; issue 7, open).
     let lock = |case: &str, kind| {
         let case = abs_hil::matrix::find(case).unwrap();
         let (_, r) = abs_hil::league::compare::run_case(&Config::default(), &case, kind, 1);
@@ -91,7 +91,30 @@ fn a_high_to_low_jump_at_50_kmh_is_released_before_the_wheel_locks() {
         let snow = lock("jump-dry-asphalt-to-snow-50", kind);
         assert!(snow <= 0.1, "{kind:?}: snow jump lock {snow}");
         let ice = lock("jump-dry-asphalt-to-ice-50", kind);
-        assert!(ice <= 0.2, "{kind:?}: ice jump lock {ice}");
+        assert!(ice <= 0.17, "{kind:?}: ice jump lock {ice}");
+    }
+}
+
+#[test]
+fn a_rear_wheel_that_meets_wet_jennite_at_low_speed_comes_back_from_deep_slip() {
+    // Wet jennite and dry asphalt every 2 m from 100 km/h: near 17 km/h a
+    // rear wheel braked for dry asphalt meets jennite and runs past slip
+    // 0.5. With the paper's constant-rate reaching (eta = 3 per second, a
+    // SAT authority of about 100 N m at that speed) it stayed there 0.08-
+    // 0.12 s; the proportional reaching outside the boundary layer
+    // (docs/models.md 3.4) brings it back in about half that.
+    let case = abs_hil::matrix::find("washboard-wet-jennite-dry-asphalt-2m-100").unwrap();
+    let lock = |cfg: &Config, seed| {
+        let (_, r) = abs_hil::league::compare::run_case(cfg, &case, ControllerKind::Smc, seed);
+        r.score.lock_time_s.0.into_iter().fold(0.0_f64, f64::max)
+    };
+    let ours = Config::default();
+    let mut paper = Config::default();
+    paper.controller.abs.reach_gain = 0.0;
+    for seed in [1, 3, 11] {
+        let (with, without) = (lock(&ours, seed), lock(&paper, seed));
+        assert!(with <= 0.1, "seed {seed}: locked {with} s");
+        assert!(with < 0.8 * without, "seed {seed}: {with} s against {without} s with the paper's reaching");
     }
 }
 

@@ -167,6 +167,8 @@ pub struct Controller {
     /// Wheel linear speeds low-passed for the speed estimate (`None` until
     /// the first valid reading).
     wheel_lpf_mps: Wheels<Option<f64>>,
+    /// The wheel-speed message's cycle, s (1 ms unless the rig's is slower).
+    speed_cycle_s: f64,
     last_pedal: f64,
     pedal_stale_s: f64,
     probe: Option<Probe>,
@@ -247,6 +249,7 @@ impl Controller {
             drives: Default::default(),
             accel_filtered_mps2: 0.0,
             wheel_lpf_mps: Wheels::splat(None),
+            speed_cycle_s: crate::time::PERIOD_1KHZ.as_secs_f64(),
             last_pedal: 0.0,
             pedal_stale_s: 0.0,
             probe: None,
@@ -255,6 +258,13 @@ impl Controller {
             speed_stale_s: [0.0; 4],
             held: [(0.0, 0.0); 4],
         }
+    }
+
+    /// The cycle of the wheel-speed message on this rig (1 ms by
+    /// default): `smc`'s proportional reaching acts only on a slip
+    /// measured every millisecond (`smc::reaching`).
+    pub fn set_wheel_speed_cycle(&mut self, cycle: std::time::Duration) {
+        self.speed_cycle_s = cycle.as_secs_f64().max(1e-4);
     }
 
     /// The parameters.
@@ -484,6 +494,7 @@ impl Controller {
             peak_slope: self.peak_slopes[w as usize].slope(),
             driver_nm: out.driver_torque_nm[w],
             available_nm: self.params.actuator.torque_map.max_torque_nm(inp.wheel_speed_radps[w]),
+            speed_cycle_s: self.speed_cycle_s,
         }
     }
 

@@ -122,6 +122,13 @@ pub struct AbsParams {
     /// lag and the current loop (see `smc::lead_slip`). Zero: the present
     /// slip, as in the paper.
     pub slip_lead_s: f64,
+    /// Proportional reaching gain outside the boundary layer, 1/s: on a
+    /// rig with wheel speeds every millisecond `smc` and `smc-adaptive`
+    /// reach the surface at
+    /// `dS/dt = -eta SAT(S / phi) - reach_gain (S - phi SAT(S / phi))`;
+    /// on a slower rig, and with 0 here, at the paper's constant rate (see
+    /// `smc::reaching`).
+    pub reach_gain: f64,
     /// Calibration of `bang-bang`.
     pub bang_bang: bang_bang::BangBangParams,
     /// Calibration of `rule-based`.
@@ -147,6 +154,7 @@ impl Default for AbsParams {
             stable_slope: 0.5,
             entry_slip_hard: 0.25,
             slip_lead_s: 0.02,
+            reach_gain: 30.0,
             bang_bang: bang_bang::BangBangParams::default(),
             rule_based: rule_based::RuleBasedParams::default(),
             smc_paper: smc_paper::SmcPaperParams::default(),
@@ -211,6 +219,8 @@ pub struct WheelState {
     pub driver_nm: f64,
     /// The most the ECB can give at this wheel speed (torque map).
     pub available_nm: f64,
+    /// The wheel-speed message's cycle, s: how old the slip can be.
+    pub speed_cycle_s: f64,
 }
 
 /// A wheel at 20 m/s with this slip, for the laws' unit tests: fixed
@@ -235,5 +245,6 @@ pub(crate) fn test_wheel(slip: f64) -> WheelState {
         peak_slope: None,
         driver_nm: 3000.0,
         available_nm: 5000.0,
+        speed_cycle_s: 1e-3,
     }
 }

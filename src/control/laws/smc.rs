@@ -95,8 +95,36 @@ pub fn smc_torque(p: &AbsParams, i: &WheelState) -> f64 {
 pub fn smc_torque_to(p: &AbsParams, i: &WheelState, target_slip: f64) -> f64 {
     let s = target_slip - lead_slip(i, p.slip_lead_s);
     let f = Friction { mu: i.mu, total_force_n: i.total_tire_force_n };
-    eq13_torque_nm(i, f, p.eta, sat(s / p.phi))
+    let switching = reaching(p, i.speed_cycle_s, s);
+    eq13_torque_nm(i, f, p.eta, switching)
 }
+
+/// The switching term of `smc` for the surface value `s`, in units of
+/// `eta`: SAT(S / phi) inside the boundary layer, and outside it the
+/// same plus `k / eta` times the distance beyond the layer
+/// (`S - phi SAT(S / phi)`), so that the reaching rate is
+/// `eta + k (|S| - phi)` (an exponential reaching law, Gao & Hung 1993,
+/// confined to outside the layer: inside it the law is the paper's).
+///
+/// k is `reach_gain` on a rig that sends its wheel speeds every
+/// millisecond (up to [`REACH_CYCLE_S`]), and 0 on a slower one, where
+/// the slip the term acts on is held for up to a whole cycle: at 5-20 ms
+/// it moved the ice stops of `--set sensor-cycles` both ways (a 0.06 s
+/// lock became 2.0 s, a 0.06 s release 0.88 s), even scaled down by the
+/// cycle, so a slower rig keeps the paper's constant-rate reaching
+/// (docs/models.md 3.4).
+pub fn reaching(p: &AbsParams, speed_cycle_s: f64, s: f64) -> f64 {
+    let inside = sat(s / p.phi);
+    if p.eta <= 0.0 {
+        return inside;
+    }
+    let k = if speed_cycle_s <= REACH_CYCLE_S { p.reach_gain } else { 0.0 };
+    inside + k / p.eta * (s - p.phi * inside)
+}
+
+/// Wheel-speed cycle up to which [`reaching`] applies `reach_gain` (a
+/// 1 ms rig, with room for a timer that rounds its cycle up).
+pub const REACH_CYCLE_S: f64 = 1.5e-3;
 
 /// Per-wheel ABS mode detection.
 ///
@@ -310,8 +338,8 @@ mod tests {
 
     #[test]
     fn eq13_brakes_harder_below_target_and_softer_above() {
-        // Eq. (13) on the present slip (no lead).
-        let p = AbsParams { slip_lead_s: 0.0, ..AbsParams::default() };
+        // Eq. (13) on the present slip (no lead), reaching as published.
+        let p = AbsParams { slip_lead_s: 0.0, reach_gain: 0.0, ..AbsParams::default() };
         let at = |slip| smc_torque(&p, &inputs(slip));
         let on = at(p.target_slip);
         // On the surface the SAT term is zero: only the equivalent torque.
@@ -330,6 +358,38 @@ mod tests {
         let half = inputs(p.target_slip - 0.5 * p.phi);
         let eqh = 0.385 * 0.5 * 7500.0 + 2.8 * half.omega_radps / (20.0 * 2337.0) * 11000.0;
         assert!((smc_torque(&p, &half) - (eqh + 0.5 * full)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn reaching_is_the_papers_inside_the_layer_and_faster_outside() {
+        let p = AbsParams::default();
+        assert!(p.reach_gain > 0.0);
+        let paper = AbsParams { reach_gain: 0.0, ..p.clone() };
+        // Inside the boundary layer: SAT(S / phi), as in eq. (13).
+        for s in [-p.phi, -0.05, 0.0, 0.03, p.phi] {
+            assert!((reaching(&p, 1e-3, s) - sat(s / p.phi)).abs() < 1e-12, "{s}");
+        }
+        // Continuous at the layer's edges, and outside it the rate is
+        // eta + reach_gain (|S| - phi).
+        assert!((reaching(&p, 1e-3, -p.phi - 1e-9) - (-1.0)).abs() < 1e-6);
+        let deep = -0.5;
+        let rate = p.eta * reaching(&p, 1e-3, deep);
+        assert!((rate - (-(p.eta + p.reach_gain * (0.5 - p.phi)))).abs() < 1e-9, "{rate}");
+        assert_eq!(reaching(&paper, 1e-3, deep), -1.0);
+        // A rig with wheel speeds every 5 ms or slower reaches as the
+        // paper does.
+        assert_eq!(reaching(&p, 5e-3, deep), -1.0);
+        assert_eq!(reaching(&p, 20e-3, deep), -1.0);
+        // So a wheel deep in slip gets less torque than the paper's law
+        // gives it, and one near the target gets the same.
+        let lead0 = AbsParams { slip_lead_s: 0.0, ..p.clone() };
+        let lead0_paper = AbsParams { slip_lead_s: 0.0, ..paper };
+        let w = inputs(0.7);
+        let cut = smc_torque(&lead0_paper, &w) - smc_torque(&lead0, &w);
+        let expect = p.reach_gain * (0.5 - p.phi) * w.inertia_kgm2 / w.radius_m * w.speed_mps;
+        assert!((cut - expect).abs() < 1e-6, "{cut} vs {expect}");
+        let near = inputs(p.target_slip + 0.05);
+        assert!((smc_torque(&lead0_paper, &near) - smc_torque(&lead0, &near)).abs() < 1e-9);
     }
 
     #[test]
