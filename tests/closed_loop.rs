@@ -96,6 +96,26 @@ fn a_high_to_low_jump_at_50_kmh_is_released_before_the_wheel_locks() {
 }
 
 #[test]
+fn the_speed_estimate_does_not_ride_down_with_held_wheels_at_the_end_of_a_long_ice_stop() {
+    // 75 s from 130 km/h on ice. Below about 15 m/s the estimator's gate
+    // admits a wheel that ABS holds at a small slip; when such a wheel
+    // kept the probes away, the estimate fell to 2.9 m/s against a true
+    // 4.4 m/s and `smc-adaptive` locked its wheels for 0.15-0.17 s at
+    // seeds 7 and 11 (docs/models.md 3.2).
+    let case = abs_hil::matrix::find("ice-130").unwrap();
+    for seed in [7, 11] {
+        for kind in [ControllerKind::Smc, ControllerKind::SmcAdaptive] {
+            let (_, r) = abs_hil::league::compare::run_case(&Config::default(), &case, kind, seed);
+            let lock = r.score.lock_time_s.0.into_iter().fold(0.0_f64, f64::max);
+            assert!(r.score.stopped, "{kind:?} seed {seed}: not stopped");
+            assert!(lock <= 0.1, "{kind:?} seed {seed}: locked {lock} s");
+            let release = r.score.longest_release_s.0.into_iter().fold(0.0_f64, f64::max);
+            assert!(release <= 0.15, "{kind:?} seed {seed}: released {release} s");
+        }
+    }
+}
+
+#[test]
 fn a_rear_wheel_that_meets_wet_jennite_at_low_speed_comes_back_from_deep_slip() {
     // Wet jennite and dry asphalt every 2 m from 100 km/h: near 17 km/h a
     // rear wheel braked for dry asphalt meets jennite and runs past slip

@@ -69,6 +69,9 @@ pub struct SpeedEstimator {
     started: bool,
     /// Whether the last step used a wheel-speed measurement.
     pub wheel_used: bool,
+    /// How far below the prediction that wheel read, as a share of the
+    /// prediction (0 at or above it, or while not braking).
+    pub wheel_below_share: f64,
 }
 
 impl Default for SpeedEstimator {
@@ -78,6 +81,7 @@ impl Default for SpeedEstimator {
             p: Matrix2::from_diagonal(&Vector2::new(1.0, 0.01)),
             started: false,
             wheel_used: false,
+            wheel_below_share: 0.0,
         }
     }
 }
@@ -116,6 +120,7 @@ impl SpeedEstimator {
         self.x = Vector2::new(self.x[0] + (accel_mps2 - self.x[1]) * dt_s, self.x[1]);
         self.p = f * self.p * f.transpose() + Matrix2::from_diagonal(&Vector2::new(p.q_speed * dt_s, p.q_bias * dt_s));
         self.wheel_used = false;
+        self.wheel_below_share = 0.0;
         if let Some(z) = probe_mps {
             self.update(z, p.r_wheel_above, true);
             self.wheel_used = true;
@@ -126,6 +131,9 @@ impl SpeedEstimator {
                 let r = if !braking || z >= pred { p.r_wheel_above } else { p.r_wheel_below };
                 self.update(z, r, !braking);
                 self.wheel_used = true;
+                if braking && z < pred {
+                    self.wheel_below_share = (pred - z) / pred.max(1e-3);
+                }
             }
         }
         self.x[0] = self.x[0].max(0.0);

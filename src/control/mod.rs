@@ -322,6 +322,7 @@ impl Controller {
         // one noise sigma, and the estimator trusts a wheel above it.
         let k = dt_s / (WHEEL_LPF_TAU_S + dt_s);
         let mut fastest: Option<f64> = None;
+        let mut fastest_in_abs = false;
         for w in Wheel::ALL {
             if !inp.speed_ok[w] {
                 self.wheel_lpf_mps[w] = None;
@@ -331,11 +332,22 @@ impl Controller {
             let f = self.wheel_lpf_mps[w].map_or(z, |f| f + k * (z - f));
             self.wheel_lpf_mps[w] = Some(f);
             let lead = f + WHEEL_LPF_TAU_S * self.accel_filtered_mps2.min(0.0);
-            fastest = Some(fastest.map_or(lead, |m: f64| m.max(lead)));
+            if fastest.is_none_or(|m| lead > m) {
+                fastest = Some(lead);
+                fastest_in_abs = self.laws[w as usize].active();
+            }
         }
         let probe_mps = self.advance_probe(inp, braking, dt_s);
         let speed = self.estimator.step(&self.params.estimator, accel, fastest, braking, probe_mps, dt_s);
-        self.unobserved_s = if braking && !self.estimator.wheel_used { self.unobserved_s + dt_s } else { 0.0 };
+        // A wheel that ABS holds below the prediction by more than the
+        // gate's relative part is no sight of the vehicle's speed, though
+        // the gate's fixed part (9 % of the speed at 16 km/h) lets it be
+        // used: counted as one, it kept the probes away while the estimate
+        // rode down with the wheels on ice (docs/models.md 3.2).
+        let e = &self.estimator;
+        let slipping = fastest_in_abs && e.wheel_below_share > self.params.estimator.gate_fraction;
+        let seen = e.wheel_used && !slipping;
+        self.unobserved_s = if braking && !seen { self.unobserved_s + dt_s } else { 0.0 };
         self.accel_filtered_mps2 += dt_s / (ACCEL_TAU_S + dt_s) * (accel - self.accel_filtered_mps2);
         (speed, self.vehicle.normal_loads_n(self.accel_filtered_mps2 - self.estimator.bias_mps2()))
     }
