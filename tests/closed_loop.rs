@@ -17,6 +17,17 @@ fn stop(name: &str, kind: ControllerKind, opts: SimOptions) -> Report {
 
 const FRONT: [usize; 2] = [0, 1];
 
+/// A case of the league matrix (`abs_hil::matrix`) with this controller and seed.
+fn case_report(cfg: &Config, case: &str, kind: ControllerKind, seed: u64) -> Report {
+    let case = abs_hil::matrix::find(case).unwrap();
+    abs_hil::league::compare::run_case(cfg, &case, kind, seed).1
+}
+
+/// The worst wheel's value.
+fn worst(w: &abs_hil::wheel::Wheels<f64>) -> f64 {
+    w.iter().copied().fold(0.0, f64::max)
+}
+
 #[test]
 fn without_abs_the_front_wheels_lock_on_wet_jennite() {
     let r = stop("wet-jennite", ControllerKind::None, SimOptions::default());
@@ -82,11 +93,7 @@ fn a_high_to_low_jump_at_50_kmh_is_released_before_the_wheel_locks() {
     // 25 ms fall filter alone). Dry asphalt to ice still locks (0.14-0.15 s
     // against 0.31 s before the release track and 0.16-0.20 s before the
     // reaching term; issue 7, open).
-    let lock = |case: &str, kind| {
-        let case = abs_hil::matrix::find(case).unwrap();
-        let (_, r) = abs_hil::league::compare::run_case(&Config::default(), &case, kind, 1);
-        r.score.lock_time_s.0.into_iter().fold(0.0_f64, f64::max)
-    };
+    let lock = |case: &str, kind| worst(&case_report(&Config::default(), case, kind, 1).score.lock_time_s);
     for kind in [ControllerKind::Smc, ControllerKind::SmcAdaptive] {
         let snow = lock("jump-dry-asphalt-to-snow-50", kind);
         assert!(snow <= 0.1, "{kind:?}: snow jump lock {snow}");
@@ -102,14 +109,13 @@ fn the_speed_estimate_does_not_ride_down_with_held_wheels_at_the_end_of_a_long_i
     // kept the probes away, the estimate fell to 2.9 m/s against a true
     // 4.4 m/s and `smc-adaptive` locked its wheels for 0.15-0.17 s at
     // seeds 7 and 11 (docs/models.md 3.2).
-    let case = abs_hil::matrix::find("ice-130").unwrap();
     for seed in [7, 11] {
         for kind in [ControllerKind::Smc, ControllerKind::SmcAdaptive] {
-            let (_, r) = abs_hil::league::compare::run_case(&Config::default(), &case, kind, seed);
-            let lock = r.score.lock_time_s.0.into_iter().fold(0.0_f64, f64::max);
+            let r = case_report(&Config::default(), "ice-130", kind, seed);
+            let lock = worst(&r.score.lock_time_s);
             assert!(r.score.stopped, "{kind:?} seed {seed}: not stopped");
             assert!(lock <= 0.1, "{kind:?} seed {seed}: locked {lock} s");
-            let release = r.score.longest_release_s.0.into_iter().fold(0.0_f64, f64::max);
+            let release = worst(&r.score.longest_release_s);
             assert!(release <= 0.15, "{kind:?} seed {seed}: released {release} s");
         }
     }
@@ -123,11 +129,8 @@ fn a_rear_wheel_that_meets_wet_jennite_at_low_speed_comes_back_from_deep_slip() 
     // SAT authority of about 100 N m at that speed) it stayed there 0.08-
     // 0.12 s; the proportional reaching outside the boundary layer
     // (docs/models.md 3.4) brings it back in about half that.
-    let case = abs_hil::matrix::find("washboard-wet-jennite-dry-asphalt-2m-100").unwrap();
-    let lock = |cfg: &Config, seed| {
-        let (_, r) = abs_hil::league::compare::run_case(cfg, &case, ControllerKind::Smc, seed);
-        r.score.lock_time_s.0.into_iter().fold(0.0_f64, f64::max)
-    };
+    let case = "washboard-wet-jennite-dry-asphalt-2m-100";
+    let lock = |cfg: &Config, seed| worst(&case_report(cfg, case, ControllerKind::Smc, seed).score.lock_time_s);
     let ours = Config::default();
     let mut paper = Config::default();
     paper.controller.abs.reach_gain = 0.0;
@@ -143,11 +146,8 @@ fn after_a_low_to_high_jump_at_50_kmh_abs_stops_no_longer_than_no_abs() {
     // Ice to dry asphalt: the friction estimate believes the rise as soon
     // as the spinning-up wheel shows it (1.0265 of the ideal against no
     // ABS's 1.0207 when it climbed with the 25 ms filter alone).
-    let ratio = |kind| {
-        let case = abs_hil::matrix::find("jump-ice-to-dry-asphalt-50").unwrap();
-        let (_, r) = abs_hil::league::compare::run_case(&Config::default(), &case, kind, 1);
-        r.score.stopping_distance_ratio
-    };
+    let ratio =
+        |kind| case_report(&Config::default(), "jump-ice-to-dry-asphalt-50", kind, 1).score.stopping_distance_ratio;
     let none = ratio(ControllerKind::None);
     for kind in [ControllerKind::Smc, ControllerKind::SmcAdaptive] {
         let abs = ratio(kind);
