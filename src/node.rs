@@ -226,6 +226,13 @@ const CONTROLLER_INPUTS: [Group; 3] = [Group::WheelSpeeds, Group::EcbCurrents, G
 /// real ECU re-arms on its ignition cycle; a bench node on the next stop.
 pub const REARM_AFTER: Duration = Duration::from_secs(1);
 
+/// Most periods of a stall of a node's thread that the node runs late in
+/// one tick (the plant's physics, the controller's step): 0.25 s at 1 kHz,
+/// well under a millisecond of work. A longer stall slows the node's time
+/// against the wall by the rest; the runner counts every skipped period as
+/// a missed deadline either way.
+pub const MAX_CATCH_UP_PERIODS: u64 = 250;
+
 /// The groups the plant reads.
 const PLANT_INPUTS: [Group; 3] = [Group::Duty, Group::Status, Group::TorqueCmd];
 
@@ -303,6 +310,11 @@ pub struct ControllerNode {
     currents_burst: bool,
     /// Duty of the last duty frame sent (a duty slower than the loop).
     last_sent_duty: Wheels<f64>,
+    /// The tick after the last one run.
+    next_index: u64,
+    /// Periods the controller stepped late, after a stall of its thread
+    /// (see [`ControllerNode::tick`]).
+    pub caught_up: u64,
     /// The monitors and checks as built, for a re-arm.
     coils_init: CoilMonitor,
     checks_init: InputChecks,
@@ -425,6 +437,8 @@ impl ControllerNode {
             sent_duty: Wheels::splat(0.0),
             currents_burst: false,
             last_sent_duty: Wheels::splat(0.0),
+            next_index: 0,
+            caught_up: 0,
             coils_init: coils,
             checks_init: checks.clone(),
             rearms: 0,
@@ -688,8 +702,18 @@ impl ControllerNode {
     /// One control period: steps the controller and fills `out` with the
     /// duty frame (every tick once running) and the status and torque frames
     /// (at their DBC cycle time).
+    ///
+    /// A tick after a stall of the node's thread (its index more than one
+    /// past the last: periods the schedule skipped) first steps the
+    /// controller through the skipped periods on the inputs it has, at
+    /// most [`MAX_CATCH_UP_PERIODS`]: its estimator and timers keep the
+    /// wall's time, as the plant's physics does, instead of running slow
+    /// against the vehicle. Only this tick's outputs are sent.
     pub fn tick(&mut self, now: Tick, out: &mut Outbox) {
         out.clear();
+        let first = self.next_index.min(now.index);
+        let skipped = (now.index - first).min(MAX_CATCH_UP_PERIODS);
+        self.next_index = now.index + 1;
         let fresh = self.fresh(now);
         let newest = [self.speeds.0.last, self.currents.0.last, self.chassis.0.last].into_iter().flatten().max();
         if self.state != NodeState::Idle && newest.is_some_and(|t| now.since(t) >= REARM_AFTER) {
@@ -727,6 +751,12 @@ impl ControllerNode {
             current_ok: current_ok.map(|ok| ok && currents_ok),
             chassis_ok,
         };
+        if self.state == NodeState::Running {
+            for _ in 0..skipped {
+                let _ = self.ctrl.step(&inputs, now.dt_s());
+            }
+            self.caught_up += skipped;
+        }
         self.last = self.ctrl.step(&inputs, now.dt_s());
         for w in Wheel::ALL.into_iter().filter(|w| coil_off[*w]) {
             // A failed coil is switched off: a shorted one must not be
@@ -735,7 +765,7 @@ impl ControllerNode {
             self.last.abs_active[w] = false;
         }
         self.sent_duty = Wheels::splat(0.0);
-        if self.state == NodeState::Running && now.is_due(self.duty_cycle) {
+        if self.state == NodeState::Running && now.came_due_since(first, self.duty_cycle) {
             let duty = DutyMsg { duty: self.last.duty, abs_active: self.last.abs_active };
             out.push_some(self.codec.duty(&duty, &mut self.tx_duty));
             self.sent_duty = self.last.duty;
@@ -744,7 +774,7 @@ impl ControllerNode {
             self.sent_duty = self.last_sent_duty;
         }
         self.last_sent_duty = self.sent_duty;
-        if now.is_due(self.status_cycle) {
+        if now.came_due_since(first, self.status_cycle) {
             out.push_some(self.codec.status(&self.status()));
             out.push_some(self.codec.torque_cmd(&codec::TorqueCmdMsg { torque_nm: self.last.torque_cmd_nm }));
             self.e2e_rejects_since_status = 0;
@@ -891,6 +921,9 @@ pub struct PlantNode {
     /// stand still (a plant process waiting for its controller to arm).
     pub hold: bool,
     elapsed_ticks: u64,
+    /// The first tick of a catch-up ([`PlantNode::catch_up`]) not yet
+    /// published.
+    catching_up_from: Option<u64>,
     pedal: f64,
     dyno: Option<crate::scenario::DynoSweep>,
     /// The scenario's `[[fault]]` entries, applied on the model and on
@@ -948,6 +981,7 @@ impl PlantNode {
             duty_timeouts: 0,
             hold: false,
             elapsed_ticks: 0,
+            catching_up_from: None,
             pedal: 0.0,
             dyno: crate::scenario::DynoSweep::of(scenario),
             faults: FaultInjector::on(
@@ -1107,9 +1141,33 @@ impl PlantNode {
 
     /// One tick: applies the duty, steps the plant by one period, fills
     /// `out` with the sensor frames (every tick) and the instrumentation (at
-    /// its DBC cycle time).
+    /// its DBC cycle time). After [`PlantNode::catch_up`] ticks it also
+    /// sends what came due in them (once, at its newest value).
     pub fn tick(&mut self, now: Tick, out: &mut Outbox) {
         out.clear();
+        let first = self.catching_up_from.take().unwrap_or(now.index);
+        let (readings, t_s) = self.advance(now);
+        self.publish(now, first, &readings, out);
+        if !self.faults.is_empty() {
+            self.inject(now, t_s, out);
+        }
+        self.stats.sent += out.len() as u64;
+    }
+
+    /// Tick `now`, which the node's thread did not run in time (a stall
+    /// of whole periods), run late: the physics steps its period as in
+    /// [`PlantNode::tick`], so that the emulated world keeps the wall's
+    /// time (a real ECU's clock does not stop with ours), but nothing is
+    /// sent; the next `tick` sends what came due.
+    pub fn catch_up(&mut self, now: Tick) {
+        self.catching_up_from.get_or_insert(now.index);
+        let _ = self.advance(now);
+    }
+
+    /// The physics of one tick: the duty timeout, the pedal, the plant's
+    /// step and the sensor faults. Returns the sensor readings and the
+    /// scenario time the tick started at.
+    fn advance(&mut self, now: Tick) -> (crate::plant::SensorReadings, f64) {
         let dt_s = now.dt_s();
         let timed_out = self.duty_timed_out(now);
         if timed_out && !self.telemetry.duty_timed_out {
@@ -1154,33 +1212,30 @@ impl PlantNode {
         if !self.faults.is_empty() {
             self.faults.sensors(t_s, &duty, &self.plant.truth().omega_radps, &mut readings);
         }
-        self.publish(now, &readings, out);
-        if !self.faults.is_empty() {
-            self.inject(now, t_s, out);
-        }
-        self.stats.sent += out.len() as u64;
+        (readings, t_s)
     }
 
-    /// The sensor frames due this tick (each at its profile's cycle), and
-    /// the instrumentation where the profile maps it.
-    fn publish(&mut self, now: Tick, readings: &crate::plant::SensorReadings, out: &mut Outbox) {
+    /// The sensor frames due in ticks `first` to `now` (each at its
+    /// profile's cycle), and the instrumentation where the profile maps it.
+    fn publish(&mut self, now: Tick, first: u64, readings: &crate::plant::SensorReadings, out: &mut Outbox) {
         let (c, cy) = (self.codec, self.sensor_cycles);
-        if now.is_due(cy[0]) {
+        let due = |cycle| now.came_due_since(first, cycle);
+        if due(cy[0]) {
             let speeds = WheelSpeedsMsg { speed_radps: readings.wheel_speed_radps };
             out.push_some(c.wheel_speeds(&speeds, &mut self.tx_speeds));
         }
-        if now.is_due(cy[1]) {
+        if due(cy[1]) {
             out.push_some(c.ecb_currents(&EcbCurrentsMsg { current_a: readings.current_a }, &mut self.tx_currents));
         }
-        if now.is_due(cy[2]) {
+        if due(cy[2]) {
             let chassis = ChassisMsg { long_accel_mps2: readings.long_accel_mps2, pedal: readings.pedal };
             out.push_some(c.chassis(&chassis, &mut self.tx_chassis));
         }
         let t = self.plant.truth();
-        if now.is_due(self.instrumentation_cycles[0]) {
+        if due(self.instrumentation_cycles[0]) {
             out.push_some(c.wheel_torques(&codec::WheelTorquesMsg { torque_nm: t.brake_torque_nm }));
         }
-        if now.is_due(self.instrumentation_cycles[1]) {
+        if due(self.instrumentation_cycles[1]) {
             let truth = codec::TruthMsg { speed_mps: t.speed_mps, distance_m: t.distance_m, time_s: t.time_s };
             out.push_some(c.truth(&truth));
         }

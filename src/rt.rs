@@ -8,7 +8,10 @@
 //! a wait-free SPSC ring ([`rtrb`]) for the non-real-time side to histogram;
 //! missed deadlines are counted, never hidden: a tick that starts one or
 //! more whole periods late counts each skipped period, and the schedule
-//! keeps its phase instead of bursting to catch up.
+//! keeps its phase instead of bursting to catch up. [`run_loop_phased`]
+//! gives its tick the schedule's period index, skipped periods included,
+//! so that a node can keep its time on the wall's (a plant emulator whose
+//! world stood still through a stall would run slow against a real ECU).
 
 use crate::stats::CpuTime;
 use rtrb::Producer;
@@ -286,16 +289,22 @@ fn keep_other_threads_off(cpu: usize) -> Result<(), String> {
     Ok(())
 }
 
-/// Runs `tick(index)` every period on absolute deadlines until it returns
-/// [`Flow::Stop`] or `stop` is set. Each tick's wake-up lateness in
-/// nanoseconds (saturated to u32) is pushed to `lateness`.
+/// Runs `tick(n)` every period on absolute deadlines until it returns
+/// [`Flow::Stop`] or `stop` is set; `n` counts the ticks run (0, 1, 2, ...
+/// whatever was skipped). Each tick's wake-up lateness in nanoseconds
+/// (saturated to u32) is pushed to `lateness`.
 pub fn run_loop(
     opts: &RtOptions,
     stop: &AtomicBool,
     lateness: &mut Producer<u32>,
     mut tick: impl FnMut(u64) -> Flow,
 ) -> RtReport {
-    run_loop_phased(opts, stop, lateness, |k, _| Step { flow: tick(k), shift_ns: 0 })
+    let mut n = 0;
+    run_loop_phased(opts, stop, lateness, |_, _| {
+        let flow = tick(n);
+        n += 1;
+        Step { flow, shift_ns: 0 }
+    })
 }
 
 /// What one tick of [`run_loop_phased`] tells the loop.
@@ -309,9 +318,11 @@ pub struct Step {
     pub shift_ns: i64,
 }
 
-/// [`run_loop`] whose tick also gets its deadline (CLOCK_MONOTONIC ns) and
-/// may move the phase of the schedule ([`Step::shift_ns`]), e.g. to wake
-/// just after the input frames arrive (`hil::runner::PhaseLock`).
+/// [`run_loop`] whose tick gets the schedule's period index (periods since
+/// the start, the skipped ones included: after a stall of three periods
+/// it jumps by four) and its deadline (CLOCK_MONOTONIC ns), and may move
+/// the phase of the schedule ([`Step::shift_ns`]), e.g. to wake just after
+/// the input frames arrive (`hil::runner::PhaseLock`).
 pub fn run_loop_phased(
     opts: &RtOptions,
     stop: &AtomicBool,
@@ -335,6 +346,7 @@ pub fn run_loop_phased(
             let skipped = late / period;
             report.missed_deadlines += skipped;
             deadline += skipped * period;
+            index += skipped;
         }
         let step = tick(index, deadline);
         report.cycles += 1;
@@ -392,12 +404,37 @@ mod tests {
     }
 
     #[test]
+    fn the_phased_index_counts_the_periods_a_long_tick_overran() {
+        let stop = AtomicBool::new(false);
+        let (mut tx, _rx) = rtrb::RingBuffer::new(64);
+        let opts = RtOptions { rate_hz: 1000, ..RtOptions::default() };
+        let mut seen = Vec::new();
+        let report = run_loop_phased(&opts, &stop, &mut tx, |k, d| {
+            seen.push(k);
+            if seen.len() == 3 {
+                // A tick that overruns its deadline by 2.5 periods.
+                while monotonic_ns() < d + 3_500_000 {
+                    std::hint::spin_loop();
+                }
+            }
+            Step { flow: if seen.len() == 6 { Flow::Stop } else { Flow::Continue }, shift_ns: 0 }
+        });
+        assert!(seen[3] >= seen[2] + 3, "the overrun's periods are in the index: {seen:?}");
+        assert!(seen.windows(2).all(|w| w[1] > w[0]), "{seen:?}");
+        // The index is the schedule's: ticks run plus periods skipped.
+        assert_eq!(seen[5] + 1, report.cycles + report.missed_deadlines, "{seen:?} {report:?}");
+    }
+
+    #[test]
     fn a_shift_moves_the_later_deadlines_by_at_most_half_a_period() {
         let stop = AtomicBool::new(false);
         let (mut tx, _rx) = rtrb::RingBuffer::new(64);
         let opts = RtOptions { rate_hz: 1000, ..RtOptions::default() };
         let mut deadlines = Vec::new();
-        run_loop_phased(&opts, &stop, &mut tx, |k, d| {
+        run_loop_phased(&opts, &stop, &mut tx, |_, d| {
+            // The tick's count, not the schedule's index: a stall of this
+            // machine must not skip the shifts.
+            let k = deadlines.len();
             deadlines.push(d);
             let shift_ns = if k == 1 {
                 300_000

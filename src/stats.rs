@@ -166,6 +166,10 @@ pub struct NodeRunStats {
     pub cycles: u64,
     /// Deadlines missed.
     pub missed_deadlines: u64,
+    /// Of the missed periods, those the node ran late on its next tick so
+    /// that its time kept the wall's: the plant's physics, the
+    /// controller's step (`node::MAX_CATCH_UP_PERIODS` at most per stall).
+    pub caught_up: u64,
     /// Wake-up lateness.
     pub lateness: Percentiles,
     /// Newest sensor frame (kernel receive timestamp) to duty frame sent
@@ -247,11 +251,12 @@ impl NodeRunStats {
             )
         };
         let mut s = format!(
-            "{name} on {} at {} Hz: {} cycles, {} missed deadlines\n  wake-up lateness      {}\n",
+            "{name} on {} at {} Hz: {} cycles, {} missed deadlines ({} run late)\n  wake-up lateness      {}\n",
             self.iface,
             self.rate_hz,
             self.cycles,
             self.missed_deadlines,
+            self.caught_up,
             p(&self.lateness)
         );
         if let Some(l) = &self.sensor_to_duty_latency {

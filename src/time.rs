@@ -62,6 +62,21 @@ impl Tick {
         t.div_ceil(c).saturating_mul(c) < t.saturating_add(p)
     }
 
+    /// Whether a message of cycle time `cycle` came due in ticks `first`
+    /// to this one (both included): a multiple of the cycle falls within
+    /// `[time of first, time + period)`. What a node that skipped ticks
+    /// (a stall of its thread) still owes the bus; [`Tick::is_due`] when
+    /// `first` is this tick.
+    pub fn came_due_since(&self, first: u64, cycle: Duration) -> bool {
+        let p = self.period_ns();
+        let c = u64::try_from(cycle.as_nanos()).unwrap_or(u64::MAX);
+        if c <= p {
+            return true;
+        }
+        let from = p.saturating_mul(first.min(self.index));
+        from.div_ceil(c).saturating_mul(c) < p.saturating_mul(self.index).saturating_add(p)
+    }
+
     /// Time from `earlier` (a tick time) to this tick, zero if it is later.
     pub fn since(&self, earlier: Duration) -> Duration {
         self.time().saturating_sub(earlier)
@@ -77,6 +92,20 @@ mod tests {
         let due: Vec<u64> = (0..35).filter(|k| Tick::at_1khz(*k).is_due(Duration::from_millis(10))).collect();
         assert_eq!(due, vec![0, 10, 20, 30]);
         assert!((0..5).all(|k| Tick::at_1khz(k).is_due(Duration::from_millis(1))));
+    }
+
+    #[test]
+    fn a_ten_ms_message_whose_tick_was_skipped_is_due_at_the_next_tick_run() {
+        let ten = Duration::from_millis(10);
+        // Ticks 19 and 20 skipped: 21 owes the frame of 20.
+        assert!(Tick::at_1khz(21).came_due_since(19, ten));
+        assert!(!Tick::at_1khz(21).came_due_since(21, ten));
+        assert!(!Tick::at_1khz(19).came_due_since(11, ten));
+        // With no tick skipped it is is_due.
+        for k in 0..35 {
+            let t = Tick::at_1khz(k);
+            assert_eq!(t.came_due_since(k, ten), t.is_due(ten), "tick {k}");
+        }
     }
 
     #[test]

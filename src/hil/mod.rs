@@ -173,6 +173,7 @@ fn controller_stats<B: CanBus>(o: &NodeOptions, f: &Finished<ControllerRt, B>, h
         sensor_timeouts: Some(node.sensor_timeouts),
         degraded_ticks: Some(node.degraded_ticks),
         ticks_with_inputs: Some(f.node.ticks_with_inputs),
+        caught_up: node.caught_up,
         implausible: Some(node.implausible),
         held: Some(node.held),
         too_fast: Some(node.too_fast),
@@ -186,6 +187,7 @@ fn plant_stats<B: CanBus>(o: &NodeOptions, f: &Finished<PlantRt, B>, h: &Histogr
     let st = &node.stats;
     NodeRunStats {
         duty_timeouts: Some(node.duty_timeouts),
+        caught_up: f.node.caught_up,
         implausible: Some([st.implausible, 0, 0]),
         too_fast: Some([st.too_fast, 0, 0]),
         counter_anomalies: Some([st.counter_anomalies, 0, 0]),

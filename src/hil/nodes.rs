@@ -239,6 +239,11 @@ pub struct PlantRt {
     armed_seen: bool,
     run_ticks: u64,
     max_ticks: u64,
+    /// The tick the schedule is to run next (the one after the last run).
+    next_index: u64,
+    /// Ticks of the schedule the thread did not run in time and the
+    /// physics ran late ([`PlantNode::catch_up`]).
+    pub caught_up: u64,
 }
 
 impl PlantRt {
@@ -254,6 +259,27 @@ impl PlantRt {
             armed_seen: wait.is_none(),
             run_ticks: 0,
             max_ticks,
+            next_index: 0,
+            caught_up: 0,
+        }
+    }
+
+    /// One tick of the schedule, run on time (`out`: its frames) or late.
+    fn step(&mut self, now: Tick, out: Option<&mut Outbox>) -> Flow {
+        self.armed_seen |= self.node.controller_ready() || now.index >= self.wait_ticks;
+        self.node.hold = !self.armed_seen;
+        match out {
+            Some(out) => self.node.tick(now, out),
+            None => self.node.catch_up(now),
+        }
+        if !self.node.hold {
+            self.trace.try_record(&self.node);
+            self.run_ticks += 1;
+        }
+        if self.node.truth().stopped || self.run_ticks >= self.max_ticks {
+            Flow::Stop
+        } else {
+            Flow::Continue
         }
     }
 }
@@ -287,18 +313,19 @@ impl RtNode for PlantRt {
     }
 
     fn tick(&mut self, now: Tick, out: &mut Outbox) -> Flow {
-        self.armed_seen |= self.node.controller_ready() || now.index >= self.wait_ticks;
-        self.node.hold = !self.armed_seen;
-        self.node.tick(now, out);
-        if !self.node.hold {
-            self.trace.try_record(&self.node);
-            self.run_ticks += 1;
+        // The periods a stall of this thread skipped: the vehicle did not
+        // stop moving meanwhile, so the physics runs them now, and the
+        // trace records them, before this tick's frames go out.
+        let skipped = now.index.saturating_sub(self.next_index).min(crate::node::MAX_CATCH_UP_PERIODS);
+        self.next_index = now.index + 1;
+        for late in (now.index - skipped)..now.index {
+            self.caught_up += 1;
+            if self.step(Tick::new(late, now.period), None) == Flow::Stop {
+                out.clear();
+                return Flow::Stop;
+            }
         }
-        if self.node.truth().stopped || self.run_ticks >= self.max_ticks {
-            Flow::Stop
-        } else {
-            Flow::Continue
-        }
+        self.step(now, Some(out))
     }
 
     fn shutdown(&mut self, out: &mut Outbox) {
@@ -356,6 +383,78 @@ mod tests {
     use super::*;
     use crate::bus::{CanBus, VirtualBus};
     use crate::config::Config;
+
+    /// A wet-jennite stop with both nodes driven as their threads drive
+    /// them, on the in-process bus, each thread stalling as `stalls(k)`
+    /// says for its tick `k` (a stalled tick is not run: the next one's
+    /// index jumps past it). Returns the stopping distance, the plant's
+    /// scenario time at the stop and the wall's (the schedule's index).
+    fn stop_with_stalls(plant_stalls: impl Fn(u64) -> bool, ctrl_stalls: impl Fn(u64) -> bool) -> (f64, f64, f64) {
+        let cfg = Config::default();
+        let sc = crate::scenario::builtin("wet-jennite").unwrap();
+        let mut plant = PlantRt::new(PlantNode::new(&cfg, &sc, 1), sc.max_time_s, crate::time::PERIOD_1KHZ, None);
+        let mut ctrl = ControllerRt::new(ControllerNode::new(&cfg));
+        let bus = VirtualBus::new(0);
+        let (mut plant_port, mut ctrl_port) = (bus.port(), bus.port());
+        let mut out = Outbox::default();
+        for k in 0..20_000 {
+            let now = Tick::at_1khz(k);
+            if !plant_stalls(k) {
+                while let Some(rx) = plant_port.try_recv().unwrap() {
+                    plant.on_frame(&rx, now);
+                }
+                let flow = plant.tick(now, &mut out);
+                for f in out.iter() {
+                    plant_port.send(f).unwrap();
+                }
+                if flow == Flow::Stop {
+                    let t = plant.node.truth();
+                    return (t.distance_m, t.time_s, now.time().as_secs_f64());
+                }
+            }
+            if !ctrl_stalls(k) {
+                while let Some(rx) = ctrl_port.try_recv().unwrap() {
+                    ctrl.on_frame(&rx, now);
+                }
+                ctrl.tick(now, &mut out);
+                for f in out.iter() {
+                    ctrl_port.send(f).unwrap();
+                }
+            }
+            bus.advance(crate::time::PERIOD_1KHZ);
+        }
+        panic!("no stop in 20 s");
+    }
+
+    /// A stall of 3 periods in every 10 after the first 0.2 s: 30 % of the
+    /// deadlines missed, more than the 18 % a loaded CI guest showed.
+    fn stalled(k: u64) -> bool {
+        k > 200 && k % 10 >= 7
+    }
+
+    #[test]
+    fn a_node_whose_thread_stalls_keeps_the_walls_time_and_the_stop_is_the_same() {
+        let (d0, t0, wall0) = stop_with_stalls(|_| false, |_| false);
+        assert!((t0 - wall0).abs() < 0.002, "no stalls: plant time {t0} s, wall {wall0} s");
+        // Stalls of the plant's thread, of the controller's, and of both at
+        // different times: the world's time stays the wall's and the stop
+        // within 1.5 % of the one without stalls. Measured: +1.0 % (the
+        // sensor frames the stalled plant could not send), +0.0 % and
+        // +0.4 %. A node whose time stood still through its stalls, as
+        // before, made these +1.2 % with the plant's time 2.8 s behind the
+        // wall, +5.5 % and +0.1 % with it 2.7 s behind.
+        type Stalls<'a> = &'a dyn Fn(u64) -> bool;
+        let cases: [(&str, Stalls, Stalls); 3] = [
+            ("plant", &stalled, &|_| false),
+            ("controller", &|_| false, &stalled),
+            ("both", &stalled, &|k| stalled(k + 5)),
+        ];
+        for (who, p, c) in cases {
+            let (d, t, wall) = stop_with_stalls(p, c);
+            assert!((t - wall).abs() < 0.002, "{who} stalls: plant time {t} s against the wall's {wall} s");
+            assert!((d / d0 - 1.0).abs() < 0.015, "{who} stalls: stopped in {d} m against {d0} m without");
+        }
+    }
 
     #[test]
     fn the_controllers_tick_waits_for_all_three_sensor_frames_of_its_period() {
