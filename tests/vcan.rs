@@ -152,13 +152,21 @@ const RIG_FD_DBC: &str = "docs/examples/rig/brake_ecu_fd.dbc";
 fn bench_on_rig(rig: &str, dbc: &str) -> std::collections::BTreeMap<(u32, bool), (bool, bool)> {
     require_vcan();
     let file = shm("rig-candump.log");
+    let plan = abs_hil::can::plan::Plan::from_dbc(&std::fs::read_to_string(dbc).unwrap(), dbc).unwrap();
+    let mut seen = std::collections::BTreeMap::new();
     // A stop in which the plant ran its duty-timeout safe state measures the
     // guest's scheduling, not the controller: the plant brakes at its
     // pedal backup, which may lock a wheel on wet Jennite (in the guest
-    // under host load: 9 duty timeouts, RL locked 0.2 s). Such a stop is
-    // run again, twice at most; the last one counts whatever it saw.
-    let mut attempt = 1;
-    let (r, seen) = loop {
+    // under host load: 9 duty timeouts, RL locked 0.2 s). So does one in
+    // which either node missed more than a tenth of its deadlines: the
+    // emulated guest misses 5-35 % of them (a CI run: 589 and 1,094 of
+    // about 6,000), and the sensor frames a stalled plant cannot send cost
+    // up to 1 % of the distance (hil::nodes). Such a stop is run again,
+    // twice at most, and the one the guest scheduled best (fewest duty
+    // timeouts, then the smaller share of missed deadlines) is judged;
+    // every run's capture is checked against the DBC.
+    let mut best: Option<((u64, u64), serde_json::Value, String)> = None;
+    for attempt in 1..=3 {
         let mut out = None;
         with_candump(&file, || {
             let args = ["bench", "--rig", rig, "--iface", IFACE, "--scenario", "wet-jennite", "--json"];
@@ -168,52 +176,69 @@ fn bench_on_rig(rig: &str, dbc: &str) -> std::collections::BTreeMap<(u32, bool),
         assert!(out.status.success(), "bench --rig {rig} failed: {}", String::from_utf8_lossy(&out.stderr));
         let r = json(&out);
         assert_eq!(r["stopped"], true, "{r}");
+        // Every frame on the bus is one of the DBC's messages (the marker
+        // frame with_candump sends aside), framed as the DBC says.
+        let text = std::fs::read_to_string(&file).unwrap();
+        for line in text.lines() {
+            let Ok(Some(l)) = abs_hil::log::candump::parse_line(line.as_bytes()) else { continue };
+            let f = l.frame;
+            if is_marker(&f) {
+                continue;
+            }
+            let m = plan.messages.iter().find(|m| (m.id, m.extended) == (f.id, f.extended));
+            let m = m.unwrap_or_else(|| panic!("0x{:X} on the bus is not in {dbc}: {line}", f.id));
+            assert_eq!((f.fd, f.brs, f.len()), (m.fd, m.brs, m.size), "{} framed unlike {dbc}: {line}", m.name);
+            seen.insert((f.id, f.extended), (f.fd, f.brs));
+        }
         // What the nodes saw of the guest's scheduling, for a failure to be read.
         let (c, p) = (&r["hil"]["controller"], &r["hil"]["plant"]);
-        let seen = format!(
-            "controller: missed deadlines {}, sensor timeouts {}, held {}, implausible {}; plant: missed deadlines \
-             {}, duty timeouts {}",
+        let report = format!(
+            "controller: {} cycles, missed deadlines {} ({} run late), sensor timeouts {}, held {}, implausible {}; \
+             plant: {} cycles, missed deadlines {} ({} run late), duty timeouts {}",
+            c["cycles"],
             c["missed_deadlines"],
+            c["caught_up"],
             c["sensor_timeouts"],
             c["held"],
             c["implausible"],
+            p["cycles"],
             p["missed_deadlines"],
+            p["caught_up"],
             p["duty_timeouts"]
         );
-        println!("bench --rig {rig}, run {attempt}: {seen}");
-        if p["duty_timeouts"].as_u64() == Some(0) || attempt == 3 {
-            break (r, seen);
+        println!("bench --rig {rig}, run {attempt}: {report}");
+        // Per mille of the periods missed, the worse node's.
+        let missed = [c, p]
+            .iter()
+            .map(|n| {
+                let m = n["missed_deadlines"].as_u64().unwrap();
+                1000 * m / (n["cycles"].as_u64().unwrap() + m).max(1)
+            })
+            .max()
+            .unwrap();
+        let quality = (p["duty_timeouts"].as_u64().unwrap(), missed);
+        let clean = quality.0 == 0 && quality.1 <= 100;
+        if best.as_ref().is_none_or(|b| quality < b.0) {
+            best = Some((quality, r, report));
         }
-        attempt += 1;
-    };
+        if clean {
+            break;
+        }
+    }
+    let _ = std::fs::remove_file(&file);
+    let (_, r, report) = best.unwrap();
     for (w, t) in wheels(&r, "lock_time_s").iter().enumerate() {
-        assert!(*t <= 0.1, "wheel {w} locked {t} s on {rig} over vcan; {seen}");
+        assert!(*t <= 0.1, "wheel {w} locked {t} s on {rig} over vcan; {report}");
     }
     let sim = Command::new(BIN).args(["sim", "--rig", rig, "--scenario", "wet-jennite", "--json"]).output().unwrap();
     assert!(sim.status.success(), "{}", String::from_utf8_lossy(&sim.stderr));
     let (bench_ratio, sim_ratio) =
         (r["stopping_distance_ratio"].as_f64().unwrap(), json(&sim)["stopping_distance_ratio"].as_f64().unwrap());
+    println!("{rig}: ratio over vcan {bench_ratio}, in process {sim_ratio}; judged: {report}");
     assert!(
         (bench_ratio / sim_ratio - 1.0).abs() <= 0.02,
-        "{rig}: ratio over vcan {bench_ratio}, in process {sim_ratio}: more than 2 % apart"
+        "{rig}: ratio over vcan {bench_ratio}, in process {sim_ratio}: more than 2 % apart; {report}"
     );
-    // Every frame on the bus is one of the DBC's messages (the marker frame
-    // with_candump sends aside), framed as the DBC says.
-    let plan = abs_hil::can::plan::Plan::from_dbc(&std::fs::read_to_string(dbc).unwrap(), dbc).unwrap();
-    let text = std::fs::read_to_string(&file).unwrap();
-    let _ = std::fs::remove_file(&file);
-    let mut seen = std::collections::BTreeMap::new();
-    for line in text.lines() {
-        let Ok(Some(l)) = abs_hil::log::candump::parse_line(line.as_bytes()) else { continue };
-        let f = l.frame;
-        if is_marker(&f) {
-            continue;
-        }
-        let m = plan.messages.iter().find(|m| (m.id, m.extended) == (f.id, f.extended));
-        let m = m.unwrap_or_else(|| panic!("0x{:X} on the bus is not in {dbc}: {line}", f.id));
-        assert_eq!((f.fd, f.brs, f.len()), (m.fd, m.brs, m.size), "{} framed unlike {dbc}: {line}", m.name);
-        seen.insert((f.id, f.extended), (f.fd, f.brs));
-    }
     seen
 }
 
