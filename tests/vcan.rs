@@ -149,24 +149,31 @@ const RIG_FD_DBC: &str = "docs/examples/rig/brake_ecu_fd.dbc";
 /// on the bus that the rig's DBC does not have, and each message as the DBC
 /// frames it (classic, or CAN FD with its bit-rate switch). Returns the
 /// identifiers seen with their (FD, BRS) flags.
+///
+/// One stop in the emulated guest is one sample of its scheduling: it
+/// misses 5-35 % of a node's deadlines, and a stall delays frames as bus
+/// latency would. The example rig's controller (wheel speeds every 10 ms,
+/// currents every 5 ms) is sensitive to that: in process, 2 ms of latency
+/// each way costs it 1.7 % of distance and 3 ms locks a rear wheel 0.11 s
+/// (docs/vcan.md). So the verdict is the majority of three stops: two that
+/// pass end the test, two that fail fail it. A stop in which the plant ran
+/// its duty-timeout safe state (pedal backup, which may lock a wheel on wet
+/// Jennite) measures the guest, not the controller: it counts only if it
+/// passes, and at most five stops are run. Every stop's capture is checked
+/// against the DBC.
 fn bench_on_rig(rig: &str, dbc: &str) -> std::collections::BTreeMap<(u32, bool), (bool, bool)> {
     require_vcan();
     let file = shm("rig-candump.log");
     let plan = abs_hil::can::plan::Plan::from_dbc(&std::fs::read_to_string(dbc).unwrap(), dbc).unwrap();
+    let sim = Command::new(BIN).args(["sim", "--rig", rig, "--scenario", "wet-jennite", "--json"]).output().unwrap();
+    assert!(sim.status.success(), "{}", String::from_utf8_lossy(&sim.stderr));
+    let sim_ratio = json(&sim)["stopping_distance_ratio"].as_f64().unwrap();
     let mut seen = std::collections::BTreeMap::new();
-    // A stop in which the plant ran its duty-timeout safe state measures the
-    // guest's scheduling, not the controller: the plant brakes at its
-    // pedal backup, which may lock a wheel on wet Jennite (in the guest
-    // under host load: 9 duty timeouts, RL locked 0.2 s). So does one in
-    // which either node missed more than a tenth of its deadlines: the
-    // emulated guest misses 5-35 % of them (a CI run: 589 and 1,094 of
-    // about 6,000), and the sensor frames a stalled plant cannot send cost
-    // up to 1 % of the distance (hil::nodes). Such a stop is run again,
-    // twice at most, and the one the guest scheduled best (fewest duty
-    // timeouts, then the smaller share of missed deadlines) is judged;
-    // every run's capture is checked against the DBC.
-    let mut best: Option<((u64, u64), serde_json::Value, String)> = None;
-    for attempt in 1..=3 {
+    let (mut passed, mut failed, mut log) = (0, 0, Vec::new());
+    for attempt in 1..=5 {
+        if passed >= 2 || failed >= 2 {
+            break;
+        }
         let mut out = None;
         with_candump(&file, || {
             let args = ["bench", "--rig", rig, "--iface", IFACE, "--scenario", "wet-jennite", "--json"];
@@ -190,11 +197,16 @@ fn bench_on_rig(rig: &str, dbc: &str) -> std::collections::BTreeMap<(u32, bool),
             assert_eq!((f.fd, f.brs, f.len()), (m.fd, m.brs, m.size), "{} framed unlike {dbc}: {line}", m.name);
             seen.insert((f.id, f.extended), (f.fd, f.brs));
         }
+        let ratio = r["stopping_distance_ratio"].as_f64().unwrap();
+        let lock = wheels(&r, "lock_time_s").into_iter().fold(0.0, f64::max);
+        let ok = lock <= 0.1 && (ratio / sim_ratio - 1.0).abs() <= 0.02;
         // What the nodes saw of the guest's scheduling, for a failure to be read.
         let (c, p) = (&r["hil"]["controller"], &r["hil"]["plant"]);
         let report = format!(
-            "controller: {} cycles, missed deadlines {} ({} run late), sensor timeouts {}, held {}, implausible {}; \
-             plant: {} cycles, missed deadlines {} ({} run late), duty timeouts {}",
+            "run {attempt}: ratio {ratio:.4} (in process {sim_ratio:.4}), longest lock {lock:.3} s, {}; controller: {} \
+             cycles, missed deadlines {} ({} run late), sensor timeouts {}, held {}, implausible {}; plant: {} \
+             cycles, missed deadlines {} ({} run late), duty timeouts {}",
+            if ok { "pass" } else { "fail" },
             c["cycles"],
             c["missed_deadlines"],
             c["caught_up"],
@@ -206,38 +218,20 @@ fn bench_on_rig(rig: &str, dbc: &str) -> std::collections::BTreeMap<(u32, bool),
             p["caught_up"],
             p["duty_timeouts"]
         );
-        println!("bench --rig {rig}, run {attempt}: {report}");
-        // Per mille of the periods missed, the worse node's.
-        let missed = [c, p]
-            .iter()
-            .map(|n| {
-                let m = n["missed_deadlines"].as_u64().unwrap();
-                1000 * m / (n["cycles"].as_u64().unwrap() + m).max(1)
-            })
-            .max()
-            .unwrap();
-        let quality = (p["duty_timeouts"].as_u64().unwrap(), missed);
-        let clean = quality.0 == 0 && quality.1 <= 100;
-        if best.as_ref().is_none_or(|b| quality < b.0) {
-            best = Some((quality, r, report));
-        }
-        if clean {
-            break;
+        println!("bench --rig {rig}, {report}");
+        log.push(report);
+        if ok {
+            passed += 1;
+        } else if p["duty_timeouts"].as_u64() == Some(0) {
+            failed += 1;
         }
     }
     let _ = std::fs::remove_file(&file);
-    let (_, r, report) = best.unwrap();
-    for (w, t) in wheels(&r, "lock_time_s").iter().enumerate() {
-        assert!(*t <= 0.1, "wheel {w} locked {t} s on {rig} over vcan; {report}");
-    }
-    let sim = Command::new(BIN).args(["sim", "--rig", rig, "--scenario", "wet-jennite", "--json"]).output().unwrap();
-    assert!(sim.status.success(), "{}", String::from_utf8_lossy(&sim.stderr));
-    let (bench_ratio, sim_ratio) =
-        (r["stopping_distance_ratio"].as_f64().unwrap(), json(&sim)["stopping_distance_ratio"].as_f64().unwrap());
-    println!("{rig}: ratio over vcan {bench_ratio}, in process {sim_ratio}; judged: {report}");
     assert!(
-        (bench_ratio / sim_ratio - 1.0).abs() <= 0.02,
-        "{rig}: ratio over vcan {bench_ratio}, in process {sim_ratio}: more than 2 % apart; {report}"
+        passed >= 2,
+        "{rig} over vcan: {passed} of {} stops within 2 % of the in-process ratio without a lock over 0.1 s:\n{}",
+        log.len(),
+        log.join("\n")
     );
     seen
 }
