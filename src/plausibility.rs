@@ -293,8 +293,12 @@ impl<const N: usize> Channels<N> {
         let bad = r.violations(values, cycles, limits);
         // A hit is a jump beyond one cycle's step whatever was lost between:
         // a frame dropped for a jump doubles the next one's allowance, which
-        // a noisy channel would otherwise slip through.
-        let hits = r.violations(values, 1, limits);
+        // a noisy channel would otherwise slip through. One cycle of the
+        // message's own: a coil current every 5 ms may move five
+        // milliseconds' worth between two frames (one millisecond's step
+        // there latched a false sensor fault on a rear coil whenever ABS
+        // worked it hard, e.g. with 3 ms of bus latency).
+        let hits = r.violations(values, limits.cycle_ms, limits);
         let mut live = (0..N).filter(|i| hits[*i] && !self.failed[*i]);
         let (first, second) = (live.next(), live.next());
         let alone = |i: usize| in_sequence && first == Some(i) && second.is_none();
@@ -365,6 +369,27 @@ mod tests {
         assert_eq!(r.check(&[12.9, 10.5], 2, l), Verdict::Plausible);
         assert_eq!(r.check(&[12.9, f64::NAN], 1, l), Verdict::Implausible);
         assert_eq!(r.check(&[12.9, -1.0], 1, l), Verdict::Implausible);
+    }
+
+    #[test]
+    fn a_coil_current_every_5_ms_may_move_five_milliseconds_worth_without_failing_its_channel() {
+        // Coil currents every 5 ms: 4 A a millisecond, 20 A between frames.
+        let l = &Limits { cycle_ms: 5, ..Limits::linear([4.0; 2], [(0.0, 60.0); 2]) };
+        let (mut r, mut c) = (Reference::<2>::default(), Channels::<2>::default());
+        assert_eq!(c.check(&mut r, &[10.0, 10.0], 5, l, true), (Verdict::Acquiring, false));
+        assert_eq!(c.check(&mut r, &[10.0, 10.0], 5, l, true), (Verdict::Plausible, false));
+        // One coil worked hard by ABS while the other holds: 12 A a frame,
+        // up and down, is what the coil does in 5 ms, not a sensor fault
+        // (one millisecond's 4 A failed the channel at the second frame).
+        for (k, a) in [22.0, 34.0, 22.0, 10.0, 22.0, 34.0].into_iter().enumerate() {
+            assert_eq!(c.check(&mut r, &[a, 10.0], 5, l, true), (Verdict::Plausible, false), "frame {k}");
+        }
+        assert_eq!(c.failed, [false, false]);
+        // More than five milliseconds' worth, twice in a row on that coil
+        // alone: its sensor has failed.
+        assert_eq!(c.check(&mut r, &[58.0, 10.0], 5, l, true), (Verdict::Implausible, false));
+        assert!(c.check(&mut r, &[58.0, 10.0], 5, l, true).1, "the second jump fails the channel");
+        assert_eq!(c.failed, [true, false]);
     }
 
     #[test]

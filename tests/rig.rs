@@ -465,6 +465,33 @@ fn report(cfg: &Config, scenario: &Scenario, seed: u64) -> (Report, Vec<abs_hil:
 }
 
 #[test]
+fn rigs_with_5_ms_current_frames_hold_their_stop_under_bus_latency() {
+    // Both example rigs send coil currents every 5 ms. Their current
+    // channels' plausibility once allowed one millisecond's step between
+    // two frames, and latched a false sensor fault on a rear coil that ABS
+    // worked hard: with 3-4 ms of latency each way, that wheel locked
+    // 0.11-0.20 s (docs/vcan.md). The built-in profile moves 0.1-0.5 %
+    // over the same latencies.
+    let sc = Scenario::load("wet-jennite").unwrap();
+    for rig in [EXAMPLE, FD_EXAMPLE] {
+        let cfg = config_on(rig);
+        let ratio_at = |latency| {
+            let run = sim::run(&cfg, &sc, SimOptions { seed: 1, bus_latency_ms: latency });
+            let s = Report::from_run(&run, 1, 0.0).score;
+            assert!(s.stopped, "{rig} at {latency} ms: not stopped");
+            let lock = s.lock_time_s.0.iter().copied().fold(0.0, f64::max);
+            assert!(lock <= 0.1, "{rig} at {latency} ms each way: a wheel locked {lock} s");
+            s.stopping_distance_ratio
+        };
+        let nominal = ratio_at(0);
+        for latency in [2, 3, 4] {
+            let r = ratio_at(latency);
+            assert!(r < nominal * 1.03, "{rig} at {latency} ms each way: ratio {r}, {nominal} without latency");
+        }
+    }
+}
+
+#[test]
 fn our_dbc_as_a_profile_gives_the_builtin_results_in_process() {
     let ours = config_on("docs/examples/rig/abs_hil.toml");
     assert!(!ours.rig.is_builtin(), "a profile compiled from the file, not the built-in one");

@@ -153,9 +153,10 @@ const RIG_FD_DBC: &str = "docs/examples/rig/brake_ecu_fd.dbc";
 /// One stop in the emulated guest is one sample of its scheduling: it
 /// misses 5-35 % of a node's deadlines, and a stall delays frames as bus
 /// latency would. The example rig's controller (wheel speeds every 10 ms,
-/// currents every 5 ms) is sensitive to that: in process, 2 ms of latency
-/// each way costs it 1.7 % of distance and 3 ms locks a rear wheel 0.11 s
-/// (docs/vcan.md). So the verdict is the majority of three stops: two that
+/// currents every 5 ms) was sensitive to that until a false current-sensor
+/// latch was fixed: in process, 3 ms of latency each way locked a rear
+/// wheel 0.11 s (docs/vcan.md); 2 ms still costs it 0.5 % of distance.
+/// So the verdict is the majority of three stops: two that
 /// pass end the test, two that fail fail it. A stop in which the plant ran
 /// its duty-timeout safe state (pedal backup, which may lock a wheel on wet
 /// Jennite) measures the guest, not the controller: it counts only if it
