@@ -53,20 +53,14 @@ impl Tick {
     /// (so the first tick is always due, and with a cycle no longer than the
     /// period, every tick is).
     pub fn is_due(&self, cycle: Duration) -> bool {
-        let p = self.period_ns();
-        let c = u64::try_from(cycle.as_nanos()).unwrap_or(u64::MAX);
-        if c <= p {
-            return true;
-        }
-        let t = self.period_ns().saturating_mul(self.index);
-        t.div_ceil(c).saturating_mul(c) < t.saturating_add(p)
+        self.came_due_since(self.index, cycle)
     }
 
     /// Whether a message of cycle time `cycle` came due in ticks `first`
     /// to this one (both included): a multiple of the cycle falls within
     /// `[time of first, time + period)`. What a node that skipped ticks
-    /// (a stall of its thread) still owes the bus; [`Tick::is_due`] when
-    /// `first` is this tick.
+    /// (a stall of its thread) still owes the bus; [`Tick::is_due`] is the
+    /// case of `first` this tick.
     pub fn came_due_since(&self, first: u64, cycle: Duration) -> bool {
         let p = self.period_ns();
         let c = u64::try_from(cycle.as_nanos()).unwrap_or(u64::MAX);
