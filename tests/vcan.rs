@@ -302,6 +302,11 @@ fn a_suite_runs_its_cases_over_vcan_against_the_controller_on_the_bus() {
     let (_, cerr) = ctrl.finish();
     assert!(!cerr.contains("panicked"), "{cerr}");
     let stdout = String::from_utf8_lossy(&out.stdout);
+    eprintln!("suite over vcan:\n{stdout}");
+    // What the controller logged besides its start: latched channels,
+    // timeouts, re-arms (a verdict alone does not say why a stop was long).
+    let said: Vec<&str> = cerr.lines().filter(|l| !l.contains("controller started")).take(40).collect();
+    eprintln!("the controller said:\n{}", said.join("\n"));
     assert_eq!(out.status.code(), Some(0), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
     let x = std::fs::read_to_string(&xml).unwrap();
     assert!(x.contains("tests=\"2\" failures=\"0\""), "{x}");
@@ -335,12 +340,19 @@ fn plant_and_controller_processes_complete_a_stop() {
     assert!(s["lateness"]["p99_us"].as_f64().is_some() && s["sensor_to_duty_latency"]["p50_us"].as_f64().is_some());
 }
 
-/// Runs `candump -L -d vcan0` into `file` around `f`: log lines, and
-/// candump's own report of the frames it dropped (a 16 MiB socket buffer
-/// helps, but an emulated guest still schedules candump late).
+/// Runs `candump -L vcan0` into `file` around `f`: log lines only.
 fn with_candump(file: &Path, f: impl FnOnce()) {
+    with_candump_flags(file, &[], f)
+}
+
+/// [`with_candump`] with more of candump's flags: `-d` adds its own report
+/// of the frames it dropped, `DROPCOUNT: ... (total drops N)` lines between
+/// the log lines (a 16 MiB socket buffer helps, but an emulated guest still
+/// schedules candump late).
+fn with_candump_flags(file: &Path, flags: &[&str], f: impl FnOnce()) {
     let log = std::fs::File::create(file).unwrap();
     let mut dump = Command::new("candump")
+        .args(flags)
         .args(["-L", IFACE])
         .stdout(log)
         .stderr(Stdio::null())
@@ -370,13 +382,20 @@ fn candump_capture_decodes_with_the_dbc() {
     // 9p share, too slow for candump to keep up with the bus.
     let dir = if Path::new("/dev/shm").is_dir() { PathBuf::from("/dev/shm") } else { std::env::temp_dir() };
     let file = dir.join(format!("abs-hil-candump-{}.log", std::process::id()));
-    with_candump(&file, || {
+    let mut report = serde_json::Value::Null;
+    with_candump_flags(&file, &["-d"], || {
         let out = Command::new(BIN)
             .args(["bench", "--iface", IFACE, "--scenario", "wet-jennite", "--json"])
             .output()
             .unwrap();
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        report = serde_json::from_slice(&out.stdout).expect("bench --json prints one JSON object");
     });
+    // Frames a node's socket refused after its retries (the guest's send
+    // buffer full in a stall) never reached the bus: they took a counter
+    // value with them, and the node counts them.
+    let node_dropped = |node: &str| report["hil"][node]["tx_dropped"].as_u64().unwrap_or(0);
+    let sender_drops = node_dropped("plant") + node_dropped("controller");
 
     // candump's drop reports ("DROPCOUNT: dropped N CAN frame(s) on 'vcan0'
     // socket (total drops M)") interleave with the log lines.
@@ -387,6 +406,7 @@ fn candump_capture_decodes_with_the_dbc() {
         .filter_map(|t| t.trim_end_matches(')').trim().parse::<u64>().ok())
         .max()
         .unwrap_or(0);
+    eprintln!("candump capture: candump dropped {candump_drops} frames, the nodes' sockets {sender_drops}");
     let log: String = text.lines().filter(|l| l.starts_with('(')).map(|l| format!("{l}\n")).collect();
     // Parse the capture with socketcan's candump reader (no I/O of ours).
     let mut reader = socketcan::dump::Reader::from_reader(log.as_bytes());
@@ -418,8 +438,8 @@ fn candump_capture_decodes_with_the_dbc() {
             // A jump beyond the gap means at least `gap` frames went missing.
             let missing = st.lost + st.sequence_errors * u64::from(gap);
             assert!(
-                missing <= candump_drops,
-                "{}: {st:?}: {missing} frames missing, candump dropped {candump_drops}",
+                missing <= candump_drops + sender_drops,
+                "{}: {st:?}: {missing} frames missing, candump dropped {candump_drops}, the nodes' sockets {sender_drops}",
                 m.name,
             );
             assert!(st.accepted > 1000, "{}: only {} frames", m.name, st.accepted);
