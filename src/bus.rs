@@ -108,6 +108,13 @@ impl BusParams {
             jitter: ms(self.command_jitter_ms.unwrap_or(self.jitter_ms)),
         }
     }
+
+    /// The longest round trip a command and the sensor frame answering it
+    /// take on this bus: both latencies and both jitters.
+    pub fn round_trip(&self) -> Duration {
+        let (s, c) = (self.sensor_link(), self.command_link());
+        s.latency + s.jitter + c.latency + c.jitter
+    }
 }
 
 #[derive(Debug)]

@@ -190,6 +190,7 @@ pub const CONTROLLER_RANGES: &[Range] = &[
     Range::closed("controller.abs.entry_slip_hard", 0.0, 1.0, ""),
     Range::closed("controller.abs.slip_lead_s", 0.0, 0.1, "s"),
     Range::closed("controller.abs.reach_gain", 0.0, 1000.0, "1/s"),
+    Range::closed("controller.abs.dive_margin", 0.0, 1.0, ""),
     Range::closed("controller.actuator.supply_voltage_v", 6.0, 60.0, "V"),
     Range::closed("controller.actuator.coil_resistance_ohm", 0.1, 50.0, "ohm"),
     Range::above("controller.actuator.kp_v_per_a", 0.0, 1000.0, "V/A"),
@@ -202,6 +203,7 @@ pub const CONTROLLER_RANGES: &[Range] = &[
     Range::closed("controller.faults.max_counter_gap", 1.0, 14.0, "frames"),
     Range::closed("controller.faults.pedal_hold_ms", 0.0, 10_000.0, "ms"),
     Range::closed("controller.faults.speed_hold_ms", 0.0, 1_000.0, "ms"),
+    Range::closed("controller.faults.round_trip_ms", 0.0, 100.0, "ms"),
     Range::closed("controller.faults.backup_duty_per_pedal", 0.0, 1.0, ""),
 ];
 

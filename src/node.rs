@@ -211,7 +211,12 @@ fn monitors(cfg: &Config, currents_cycles: usize, input_cycles: [Duration; 3]) -
     let full_a = a.supply_voltage_v / a.coil_resistance_ohm.max(1e-6);
     // kp = L w and ki = R w (actuator calibration): L / R = kp / ki.
     let tau_s = a.kp_v_per_a / a.ki_v_per_as.max(1e-9);
-    let coils = CoilMonitor::new(full_a, tau_s, 1e-3, currents_cycles);
+    // The round trip the bus adds: the configured one for a rig, or the
+    // in-process bus's own delays, whichever is longer (whole cycles, up).
+    let bus_ms = cfg.bus.round_trip().as_micros().div_ceil(1000);
+    let round_trip_ms = u128::from(cfg.controller.faults.round_trip_ms).max(bus_ms);
+    let round_trip_cycles = usize::try_from(round_trip_ms).unwrap_or(usize::MAX);
+    let coils = CoilMonitor::new(full_a, tau_s, 1e-3, currents_cycles, round_trip_cycles);
     let cycle_ms = input_cycles.map(|c| u8::try_from(c.as_millis().max(1)).unwrap_or(u8::MAX));
     (coils, InputChecks { current_max_a: full_a, cycle_ms, ..InputChecks::default() })
 }

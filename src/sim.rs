@@ -53,10 +53,17 @@ pub fn run(cfg: &Config, scenario: &Scenario, opts: SimOptions) -> SimRun {
 /// `Vec` is empty and the bus has no third port; the run is the same
 /// either way (the port sends nothing and draws no jitter).
 pub fn run_logged(cfg: &Config, scenario: &Scenario, opts: SimOptions, record: bool) -> (SimRun, Vec<LogFrame>) {
-    let mut links = cfg.bus.clone();
-    if opts.bus_latency_ms > 0 {
-        links.latency_ms = opts.bus_latency_ms as f64;
-    }
+    // `--bus-latency-ms` is the configuration's `[bus] latency_ms`: both
+    // nodes see it there (the controller's coil monitor allows for it).
+    let mut with_latency;
+    let cfg = if opts.bus_latency_ms > 0 {
+        with_latency = cfg.clone();
+        with_latency.bus.latency_ms = opts.bus_latency_ms as f64;
+        &with_latency
+    } else {
+        cfg
+    };
+    let links = &cfg.bus;
     // The jitter draws have their own stream, apart from the sensor noise.
     let bus = VirtualBus::seeded(opts.seed ^ 0x6a09_e667_f3bc_c908);
     let mut plant_port = bus.port_with(links.sensor_link());

@@ -3,9 +3,11 @@
 //! the bench relies on (slip, lock-up, stopping distance).
 
 use abs_hil::config::{Config, ControllerKind};
+use abs_hil::fault::Detection;
 use abs_hil::report::Report;
 use abs_hil::scenario::{self, Scenario};
 use abs_hil::sim::{self, SimOptions};
+use abs_hil::wheel::Wheel;
 
 fn stop(name: &str, kind: ControllerKind, opts: SimOptions) -> Report {
     let mut cfg = Config::default();
@@ -130,13 +132,19 @@ fn a_rear_wheel_that_meets_wet_jennite_at_low_speed_comes_back_from_deep_slip() 
     // 0.12 s; the proportional reaching outside the boundary layer
     // (docs/models.md 3.4) brings it back in about half that.
     let case = "washboard-wet-jennite-dry-asphalt-2m-100";
+    // The dive release and the rear axle's preview (docs/models.md 3.5)
+    // now keep that wheel out of lock on their own; the reaching term's
+    // part is measured with them off (a dive margin no slip reaches).
     let lock = |cfg: &Config, seed| worst(&case_report(cfg, case, ControllerKind::Smc, seed).score.lock_time_s);
-    let ours = Config::default();
-    let mut paper = Config::default();
+    let mut ours = Config::default();
+    ours.controller.abs.dive_margin = 1.0;
+    let mut paper = ours.clone();
     paper.controller.abs.reach_gain = 0.0;
     for seed in [1, 3, 11] {
+        let default = lock(&Config::default(), seed);
+        assert!(default <= 0.1, "seed {seed}: locked {default} s");
         let (with, without) = (lock(&ours, seed), lock(&paper, seed));
-        assert!(with <= 0.1, "seed {seed}: locked {with} s");
+        assert!(with <= 0.1, "seed {seed}: locked {with} s without the dive release");
         assert!(with < 0.8 * without, "seed {seed}: {with} s against {without} s with the paper's reaching");
     }
 }
@@ -285,5 +293,68 @@ fn the_default_plant_step_has_converged() {
             (coarse / fine - 1.0).abs() < 2e-4,
             "{name} at {speed_kph} km/h: {coarse} m against {fine} m at 100 substeps"
         );
+    }
+}
+
+#[test]
+fn six_to_eight_milliseconds_each_way_latch_no_coil_and_lock_no_wheel() {
+    // A USB-CAN adapter on a rig's PC adds milliseconds each way. With the
+    // coil monitor's envelope fixed at 8 cycles, 6 ms latched `ecb-open`
+    // on all four coils at 0.22 s (wet jennite: no brakes, 4.9 times the
+    // ideal); it now spans the configured bus's round trip. On ice at
+    // 7 ms, a speed probe took a wheel still braking (its filtered
+    // deceleration crossing the vehicle's) for free-rolling, the estimate
+    // fell 5 m/s and every wheel locked for 26 s.
+    for latency in [6, 7, 8] {
+        for name in ["wet-jennite", "dry-asphalt", "snow", "ice", "split-mu"] {
+            let mut cfg = Config::default();
+            cfg.controller.abs.kind = ControllerKind::Smc;
+            let sc = Scenario::load(name).expect("built-in scenario");
+            let opts = SimOptions { seed: 1, bus_latency_ms: latency };
+            let run = sim::run(&cfg, &sc, opts);
+            for d in [Detection::EcbOpen, Detection::EcbShort, Detection::CurrentSensor] {
+                assert_eq!(run.detections.count[d as usize], 0, "{name} at {latency} ms: {} latched", d.name());
+            }
+            let r = Report::from_run(&run, opts.seed, 0.0);
+            assert!(r.score.stopped, "{name} at {latency} ms: not stopped");
+            let ratio = r.score.stopping_distance_ratio;
+            assert!(ratio < 1.15, "{name} at {latency} ms: ratio {ratio}");
+            let lock = worst(&r.score.lock_time_s);
+            assert!(lock <= 0.1, "{name} at {latency} ms: locked {lock} s");
+        }
+    }
+}
+
+/// A stop from `kph` on dry asphalt that meets ice half a second in.
+fn dry_to_ice(kph: f64) -> Scenario {
+    scenario(&format!(
+        "initial_speed_kph = {kph}\nmax_time_s = 60.0\n\
+         [pedal]\npoints = [[0.0, 0.0], [0.2, 0.0], [0.25, 1.0]]\n\
+         [[road]]\nfrom_m = 0.0\nsurface = \"dry-asphalt\"\n\
+         [[road]]\nfrom_m = {}\nsurface = \"ice\"\n",
+        kph / 3.6 * 0.5
+    ))
+}
+
+#[test]
+fn a_rear_wheel_meets_the_ice_its_front_wheel_found_with_its_brake_already_let_go() {
+    // Dry asphalt to ice at 40-60 km/h: the rear wheels, in ABS at 1760 N m,
+    // met the ice at that torque, their coils took 25 ms to let it go, and
+    // they locked for 0.14-0.19 s. The front wheels' dive is their preview
+    // now (docs/models.md 3.5). The fronts, which nothing warns, still lock
+    // for about 0.1 s: 7 ms pass before the tone wheel shows the jump.
+    for kph in [40.0, 50.0, 60.0] {
+        for kind in [ControllerKind::Smc, ControllerKind::SmcAdaptive] {
+            for seed in [1, 2] {
+                let r = stop_with(&dry_to_ice(kph), kind, &Config::default(), seed);
+                let lock = &r.score.lock_time_s;
+                let (front, rear) = (lock[Wheel::FL].max(lock[Wheel::FR]), lock[Wheel::RL].max(lock[Wheel::RR]));
+                assert!(r.score.stopped, "{kph} km/h {kind:?} seed {seed}: not stopped");
+                assert!(rear <= 0.02, "{kph} km/h {kind:?} seed {seed}: rear locked {lock:?}");
+                assert!(front <= 0.12, "{kph} km/h {kind:?} seed {seed}: front locked {lock:?}");
+                let release = worst(&r.score.longest_release_s);
+                assert!(release <= 0.15, "{kph} km/h {kind:?} seed {seed}: released {release} s");
+            }
+        }
     }
 }

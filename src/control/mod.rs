@@ -8,6 +8,7 @@ pub mod estimator;
 pub mod laws;
 pub mod monitor;
 pub mod observer;
+pub mod preview;
 pub mod supervisor;
 
 use crate::plant::ecb::EcbParams;
@@ -82,6 +83,12 @@ pub struct FaultParams {
     /// law's state this long (a gap of a few frames); only after it does the
     /// law reset and the backup duty apply.
     pub speed_hold_ms: u32,
+    /// The bus's round trip that the coil monitor allows for beyond the
+    /// built-in in-process bus's (a duty frame out, the current frame
+    /// back: both latencies and both jitters, in whole milliseconds). Set
+    /// it to a rig's measured figure; the monitor also allows for the
+    /// in-process bus's `[bus]` delays, wherever it runs.
+    pub round_trip_ms: u32,
 }
 
 impl Default for FaultParams {
@@ -92,6 +99,7 @@ impl Default for FaultParams {
             pedal_hold_ms: 500,
             backup_duty_per_pedal: 0.3,
             speed_hold_ms: 30,
+            round_trip_ms: 0,
         }
     }
 }
@@ -143,12 +151,32 @@ pub struct ControllerOutputs {
 struct Probe {
     wheel: Wheel,
     elapsed_s: f64,
+    /// How long its brake torque has been let go, running.
+    released_s: f64,
+    /// Ticks running that the wheel has decelerated with the vehicle.
+    steady_ticks: u32,
+    /// Samples fed to the estimator.
     settled_ticks: u32,
 }
 
 /// A released wheel is taken as rolling free once it has been released this
-/// long (coil current decay, filter lag) and stops spinning up.
+/// long (coil current decay, filter lag) and decelerates with the vehicle,
+/// within [`PROBE_ACCEL_BAND_MPS2`], for [`PROBE_STEADY_TICKS`] running: a
+/// wheel still braking (its release late on a slow bus) decelerates
+/// faster, one spinning up decelerates slower.
 const PROBE_MIN_S: f64 = 0.04;
+/// How far a free-rolling wheel's deceleration may be from the vehicle's
+/// (rolling resistance, the observer's noise: within 0.6 m/s^2 measured).
+const PROBE_ACCEL_BAND_MPS2: f64 = 1.0;
+/// Ticks running within the band before the wheel's speed is a sample.
+const PROBE_STEADY_TICKS: u32 = 3;
+/// How long the brake must have been let go before the wheel's filtered
+/// acceleration says anything of it: the observer's two 8 ms filters.
+const PROBE_RELEASED_S: f64 = 0.025;
+/// A released wheel's brake torque, as a friction share of its load, below
+/// which its tire holds no more than a rolling wheel's slip (on ice, 0.05
+/// at its peak, a share of 0.02 is a slip of about 1 %).
+const PROBE_RELEASED_MU: f64 = 0.02;
 /// Ticks of free-rolling speed fed to the estimator per probe.
 const PROBE_SAMPLES: u32 = 10;
 
@@ -178,6 +206,8 @@ pub struct Controller {
     speed_stale_s: [f64; 4],
     /// Per wheel: the last duty and command while its speed was good.
     held: [(f64, f64); 4],
+    /// What the front wheels found, for the rear ones.
+    preview: preview::AxlePreview,
 }
 
 /// The tire forces of one step, as the controller models them.
@@ -257,6 +287,7 @@ impl Controller {
             probe_left_next: false,
             speed_stale_s: [0.0; 4],
             held: [(0.0, 0.0); 4],
+            preview: preview::AxlePreview::default(),
         }
     }
 
@@ -293,6 +324,7 @@ impl Controller {
         self.probe_left_next = false;
         self.speed_stale_s = [0.0; 4];
         self.held = [(0.0, 0.0); 4];
+        self.preview = preview::AxlePreview::default();
     }
 
     /// The pedal, held for `pedal_hold_ms` while stale, then released.
@@ -366,10 +398,7 @@ impl Controller {
         let inertia = self.vehicle.wheel_inertia_kgm2();
         let mut mu = Wheels::splat(0.0);
         for (i, w) in Wheel::ALL.into_iter().enumerate() {
-            // An invalid current (a stuck or failed sensor) says nothing
-            // of the brake torque: the open loop's own reference stands in.
-            let current_a = if inp.current_ok[w] { inp.current_a[w] } else { self.drives[i].current_ref_a };
-            let tb = p.actuator.torque_map.torque_nm(inp.wheel_speed_radps[w], current_a);
+            let tb = self.brake_torque_nm(inp, w);
             let track = if out.probe == Some(w) {
                 Track::Hold
             } else if self.laws[i].active()
@@ -428,6 +457,10 @@ impl Controller {
         let probed = self.probe.map(|pr| pr.wheel);
         let mut out =
             ControllerOutputs { driver_torque_nm: driver, est_speed_mps: speed, probe: probed, ..Default::default() };
+        self.preview.advance(speed, dt_s);
+        if !braking {
+            self.preview.clear();
+        }
         let (r, denom) = (self.vehicle.wheel_radius_m, speed.max(SLIP_SPEED_FLOOR_MPS));
         for w in Wheel::ALL {
             out.slip[w] = ((speed - r * inp.wheel_speed_radps[w]) / denom).clamp(-1.0, 1.0);
@@ -463,12 +496,18 @@ impl Controller {
             }
             self.speed_stale_s[i] = 0.0;
             let state = self.wheel_state(inp, &out, w, &forces, loads[w]);
-            let cmd = if probed == Some(w) {
+            let mut cmd = if probed == Some(w) {
                 // Released for the probe; the law is frozen.
                 0.0
             } else {
                 self.laws[i].step(&self.params.abs, &state, dt_s)
             };
+            if w.is_front() {
+                self.preview.front(w, self.laws[i].diving(), state.mu);
+            } else if let Some(cap_mu) = self.preview.rear_cap_mu(w, self.vehicle.wheelbase_m) {
+                // The surface its front wheel dived on is coming.
+                cmd = cmd.min(cap_mu * state.normal_load_n * state.radius_m);
+            }
             out.abs_active[w] = self.laws[i].active();
             out.torque_cmd_nm[w] = cmd;
             let current = inp.current_ok[w].then_some(inp.current_a[w]);
@@ -510,6 +549,14 @@ impl Controller {
         }
     }
 
+    /// Wheel `w`'s brake torque: the torque map at its measured current. An
+    /// invalid current (a stuck or failed sensor) says nothing of the brake
+    /// torque: the open loop's own reference stands in.
+    fn brake_torque_nm(&self, inp: &ControllerInputs, w: Wheel) -> f64 {
+        let current_a = if inp.current_ok[w] { inp.current_a[w] } else { self.drives[w as usize].current_ref_a };
+        self.params.actuator.torque_map.torque_nm(inp.wheel_speed_radps[w], current_a)
+    }
+
     /// Runs the speed probe: starts one when braking has gone
     /// `probe_interval_s` without a usable wheel while ABS is working, and
     /// returns the released wheel's speed once it rolls free.
@@ -533,17 +580,30 @@ impl Controller {
             // Rolling free: the wheel decelerates with the vehicle instead of
             // spinning up.
             let wheel_accel = self.observers[w as usize].omega_dot_radps2() * r;
-            if pr.elapsed_s >= PROBE_MIN_S && wheel_accel <= self.accel_filtered_mps2 + 0.5 {
+            // Its brake let go: on a slow bus the coil is still carrying
+            // current well after the release was sent, and the wheel's
+            // deceleration crosses the vehicle's on its way from braking
+            // to spinning up. A failed current sensor leaves the
+            // reference (zero once released).
+            let brake_nm = self.brake_torque_nm(inp, w);
+            let load_n = self.vehicle.normal_loads_n(self.accel_filtered_mps2)[w];
+            let released = brake_nm <= PROBE_RELEASED_MU * load_n * r;
+            pr.released_s = if released { pr.released_s + dt_s } else { 0.0 };
+            let steady = pr.released_s >= PROBE_RELEASED_S
+                && (wheel_accel - self.accel_filtered_mps2).abs() <= PROBE_ACCEL_BAND_MPS2;
+            pr.steady_ticks = if pr.elapsed_s >= PROBE_MIN_S && steady { pr.steady_ticks + 1 } else { 0 };
+            let sample = pr.steady_ticks >= PROBE_STEADY_TICKS;
+            if sample {
                 pr.settled_ticks += 1;
             }
             self.probe = (pr.settled_ticks < PROBE_SAMPLES).then_some(pr);
-            return (pr.settled_ticks > 0).then(|| inp.wheel_speed_radps[w] * r);
+            return sample.then(|| inp.wheel_speed_radps[w] * r);
         }
         if self.unobserved_s >= p.estimator.probe_interval_s {
             let wheel = if self.probe_left_next { Wheel::RL } else { Wheel::RR };
             self.probe_left_next = !self.probe_left_next;
             if inp.speed_ok[wheel] {
-                self.probe = Some(Probe { wheel, elapsed_s: 0.0, settled_ticks: 0 });
+                self.probe = Some(Probe { wheel, elapsed_s: 0.0, released_s: 0.0, steady_ticks: 0, settled_ticks: 0 });
                 self.unobserved_s = 0.0;
             }
         }

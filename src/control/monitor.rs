@@ -17,13 +17,18 @@ use crate::fault::Detection;
 use crate::plausibility as pl;
 use crate::wheel::{Wheel, Wheels};
 
-/// Cycles of model history a current reading is compared with (the round
-/// trip duty frame, coil, current frame; bus latency and jitter included),
-/// for currents every cycle. Slower current frames add their own cycle.
+/// Cycles of model history a current reading is compared with on the
+/// built-in bus (the round trip duty frame, coil, current frame, with a
+/// few milliseconds of latency and jitter to spare), for currents every
+/// cycle. Slower current frames add their own cycle, and a bus's known
+/// round trip (`[bus]`, `controller.faults.round_trip_ms`) its own
+/// milliseconds.
 pub const WINDOW: usize = 8;
 
-/// Longest history: currents every 56 ms at most are monitored in full.
-const MAX_WINDOW: usize = 64;
+/// Longest history, in cycles: a current frame's cycle and the round trip
+/// together up to 120 ms are monitored in full; beyond that the envelope
+/// spans the newest 128 cycles.
+pub const MAX_WINDOW: usize = 128;
 
 /// The coil-current monitor.
 #[derive(Debug, Clone, Copy)]
@@ -49,13 +54,15 @@ pub struct CoilMonitor {
 
 impl CoilMonitor {
     /// A monitor for coils of full current `full_a` and time constant `tau_s`
-    /// on a `dt_s` cycle, with current frames every `current_cycles` cycles.
-    pub fn new(full_a: f64, tau_s: f64, dt_s: f64, current_cycles: usize) -> Self {
+    /// on a `dt_s` cycle, with current frames every `current_cycles` cycles
+    /// and a bus round trip of `round_trip_cycles` on top of the built-in
+    /// bus's.
+    pub fn new(full_a: f64, tau_s: f64, dt_s: f64, current_cycles: usize, round_trip_cycles: usize) -> Self {
         Self {
             model_a: [0.0; 4],
             window: [[0.0; MAX_WINDOW]; 4],
             targets: [[0.0; MAX_WINDOW]; 4],
-            len: (WINDOW + current_cycles.saturating_sub(1)).min(MAX_WINDOW),
+            len: (WINDOW + current_cycles.saturating_sub(1)).saturating_add(round_trip_cycles).min(MAX_WINDOW),
             at: 0,
             hits: [0; 4],
             last: [[f64::NAN; 2]; 4],
@@ -258,8 +265,8 @@ mod tests {
             x ^= x << 17;
             (x >> 11) as f64 / (1u64 << 53) as f64
         };
-        for current_cycles in [1, 2, 3, 4, 5, 9, 57, 80] {
-            let mut m = CoilMonitor::new(30.0, 0.02, 1e-3, current_cycles);
+        for (current_cycles, round_trip) in [(1, 0), (2, 0), (3, 1), (4, 0), (5, 13), (9, 0), (57, 0), (80, 50)] {
+            let mut m = CoilMonitor::new(30.0, 0.02, 1e-3, current_cycles, round_trip);
             for tick in 0..300 {
                 let duty = Wheels::splat(0.0).map(|_: f64| next() * 1.2 - 0.1);
                 let mut current = Wheels::splat(0.0).map(|_: f64| next() * 35.0);
@@ -277,5 +284,46 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Steps a coil of 30 A full current and a 20 ms time constant whose
+    /// readings come back `delay` cycles after the duty (a bus round trip),
+    /// the duty stepped from 0 to `duty` at cycle 10. `open`: the coil
+    /// carries nothing. Returns the cycle the monitor latched a fault.
+    fn latch_cycle(round_trip: usize, delay: usize, duty: f64, open: bool) -> Option<(usize, Detection)> {
+        let mut m = CoilMonitor::new(30.0, 0.02, 1e-3, 1, round_trip);
+        let decay = (-1e-3f64 / 0.02).exp();
+        let mut coil = 0.0;
+        let mut history = vec![0.0; delay + 1];
+        for cycle in 0..300 {
+            let d = if cycle >= 10 { duty } else { 0.0 };
+            coil = d * 30.0 + (coil - d * 30.0) * decay;
+            history.push(if open { 0.0 } else { coil });
+            let reading = history[history.len() - 1 - delay];
+            if let Some((_, det)) = m.step(&Wheels::splat(d), &Wheels::splat(reading), Input::New) {
+                return Some((cycle, det));
+            }
+        }
+        None
+    }
+
+    /// A healthy coil whose readings come back 13 cycles late (6 ms each
+    /// way) is an open coil to the built-in envelope, and healthy to one
+    /// that allows the bus's round trip; a coil that is open is found
+    /// either way, later by the round trip it allows.
+    #[test]
+    fn the_envelope_allows_the_round_trip_it_is_given_and_no_more() {
+        assert_eq!(
+            latch_cycle(0, 13, 0.8, false).map(|l| l.1),
+            Some(Detection::EcbOpen),
+            "a late healthy coil on the built-in envelope"
+        );
+        assert_eq!(latch_cycle(13, 13, 0.8, false), None, "a late healthy coil, its round trip allowed");
+        assert_eq!(latch_cycle(0, 1, 0.8, false), None, "a healthy coil on time");
+        let (at_built_in, d) = latch_cycle(0, 1, 0.8, true).expect("an open coil is found");
+        assert_eq!(d, Detection::EcbOpen);
+        let (at_allowed, d) = latch_cycle(13, 1, 0.8, true).expect("an open coil is found with the round trip allowed");
+        assert_eq!(d, Detection::EcbOpen);
+        assert!(at_allowed > at_built_in && at_allowed <= at_built_in + 13, "{at_built_in} then {at_allowed}");
     }
 }

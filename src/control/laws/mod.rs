@@ -78,6 +78,12 @@ pub trait SlipLaw: std::fmt::Debug + Send {
     /// Whether the law is modulating the brake (ABS mode), for the duty
     /// frame's flags and the report.
     fn active(&self) -> bool;
+    /// Whether the last step found the wheel diving into lock and let its
+    /// brake go: on a front wheel, the rear axle's preview of the surface
+    /// (`control::preview`). Laws that do not look say no.
+    fn diving(&self) -> bool {
+        false
+    }
     /// The wheel's speed is not valid: the law is bypassed (ABS mode off).
     fn reset(&mut self);
     /// Whether the law ever modulates (false for `none`): the controller's
@@ -129,6 +135,12 @@ pub struct AbsParams {
     /// on a slower rig, and with 0 here, at the paper's constant rate (see
     /// `smc::reaching`).
     pub reach_gain: f64,
+    /// `smc` and `smc-adaptive` let a wheel's brake go while its slip is
+    /// past the target and the slip `slip_lead_s` ahead is past it by more
+    /// than `phi` plus this: the wheel is diving into lock (`smc::diving`),
+    /// and a front wheel's dive caps its rear wheel's command a wheelbase
+    /// later (`control::preview`).
+    pub dive_margin: f64,
     /// Calibration of `bang-bang`.
     pub bang_bang: bang_bang::BangBangParams,
     /// Calibration of `rule-based`.
@@ -155,6 +167,7 @@ impl Default for AbsParams {
             entry_slip_hard: 0.25,
             slip_lead_s: 0.02,
             reach_gain: 30.0,
+            dive_margin: 0.05,
             bang_bang: bang_bang::BangBangParams::default(),
             rule_based: rule_based::RuleBasedParams::default(),
             smc_paper: smc_paper::SmcPaperParams::default(),

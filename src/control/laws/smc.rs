@@ -93,10 +93,31 @@ pub fn smc_torque(p: &AbsParams, i: &WheelState) -> f64 {
 
 /// [`smc_torque`] toward the slip target `target_slip` (`smc-adaptive`'s own).
 pub fn smc_torque_to(p: &AbsParams, i: &WheelState, target_slip: f64) -> f64 {
-    let s = target_slip - lead_slip(i, p.slip_lead_s);
+    let lead = lead_slip(i, p.slip_lead_s);
+    if dives(p, i.slip, lead, target_slip) {
+        return 0.0;
+    }
+    let s = target_slip - lead;
     let f = Friction { mu: i.mu, total_force_n: i.total_tire_force_n };
     let switching = reaching(p, i.speed_cycle_s, s);
     eq13_torque_nm(i, f, p.eta, switching)
+}
+
+/// Whether the wheel is diving into lock: its slip is past `target_slip`
+/// and the slip `slip_lead_s` ahead is past it by more than `phi` plus
+/// `dive_margin`. Eq. (13) still holds the old surface's friction then
+/// (the friction estimate follows the torque balance through some 30 ms
+/// of filters), and on a jump from dry asphalt to ice it asked for 2000
+/// N m for 11 ms while the wheel lost half its speed: `smc` and
+/// `smc-adaptive` command no torque while a wheel dives, and a front
+/// wheel's dive is the rear axle's preview (docs/models.md 3.5).
+pub fn diving(p: &AbsParams, i: &WheelState, target_slip: f64) -> bool {
+    dives(p, i.slip, lead_slip(i, p.slip_lead_s), target_slip)
+}
+
+/// [`diving`] on a slip and its lead already worked out.
+fn dives(p: &AbsParams, slip: f64, lead: f64, target_slip: f64) -> bool {
+    slip > target_slip && lead - target_slip > p.phi + p.dive_margin
 }
 
 /// The switching term of `smc` for the surface value `s`, in units of
@@ -220,6 +241,11 @@ pub trait TorqueState: std::fmt::Debug + Send {
     fn entry(&self, p: &AbsParams, w: &WheelState, nm: f64, unlimited_nm: f64) -> bool {
         w.slip > p.entry_slip && nm < unlimited_nm
     }
+    /// Whether the last step found the wheel diving into lock (and let its
+    /// brake go); laws that do not look say no.
+    fn diving(&self) -> bool {
+        false
+    }
 }
 
 /// A law's torque state inside the ABS-mode detection ([`AbsMode`]).
@@ -259,6 +285,10 @@ impl<S: TorqueState> SlipLaw for Moded<S> {
     fn reset(&mut self) {
         self.mode.active = false;
     }
+
+    fn diving(&self) -> bool {
+        self.mode.active && self.state.diving()
+    }
 }
 
 /// A torque law of the eq. (13) family (not clamped; the mode clamps it to
@@ -274,13 +304,23 @@ pub struct Eq13 {
     /// (see [`AbsParams::stable_slope`]); `smc` does, the published laws
     /// enter on slip alone.
     pub gated_entry: bool,
+    /// The torque releases a wheel that dives into lock ([`diving`], at
+    /// `target_slip`); `smc`'s does, the published laws' do not.
+    pub dives: bool,
+    /// Whether the last step found the wheel diving.
+    dived: bool,
 }
 
 impl TorqueState for Eq13 {
     fn follow(&mut self, _unlimited_nm: f64) {}
 
     fn step(&mut self, p: &AbsParams, w: &WheelState, _unlimited_nm: f64, _dt_s: f64) -> f64 {
+        self.dived = self.dives && diving(p, w, p.target_slip);
         (self.torque)(p, w)
+    }
+
+    fn diving(&self) -> bool {
+        self.dived
     }
 
     fn entry(&self, p: &AbsParams, w: &WheelState, nm: f64, unlimited_nm: f64) -> bool {
@@ -312,14 +352,14 @@ pub type Smc = Moded<Eq13>;
 impl Smc {
     /// A published law with this torque, entering ABS mode on slip alone.
     pub fn with(torque: TorqueLaw) -> Self {
-        Self::new(Eq13 { torque, gated_entry: false })
+        Self::new(Eq13 { torque, gated_entry: false, dives: false, dived: false })
     }
 }
 
 impl Default for Eq13 {
     /// The `smc` law.
     fn default() -> Self {
-        Self { torque: smc_torque, gated_entry: true }
+        Self { torque: smc_torque, gated_entry: true, dives: true, dived: false }
     }
 }
 
@@ -338,8 +378,9 @@ mod tests {
 
     #[test]
     fn eq13_brakes_harder_below_target_and_softer_above() {
-        // Eq. (13) on the present slip (no lead), reaching as published.
-        let p = AbsParams { slip_lead_s: 0.0, reach_gain: 0.0, ..AbsParams::default() };
+        // Eq. (13) on the present slip (no lead), reaching as published,
+        // and no dive release (which would let the deep slips go).
+        let p = AbsParams { slip_lead_s: 0.0, reach_gain: 0.0, dive_margin: 1.0, ..AbsParams::default() };
         let at = |slip| smc_torque(&p, &inputs(slip));
         let on = at(p.target_slip);
         // On the surface the SAT term is zero: only the equivalent torque.
@@ -382,8 +423,9 @@ mod tests {
         assert_eq!(reaching(&p, 20e-3, deep), -1.0);
         // So a wheel deep in slip gets less torque than the paper's law
         // gives it, and one near the target gets the same.
-        let lead0 = AbsParams { slip_lead_s: 0.0, ..p.clone() };
-        let lead0_paper = AbsParams { slip_lead_s: 0.0, ..paper };
+        // (The dive release off: it lets a slip of 0.7 go outright.)
+        let lead0 = AbsParams { slip_lead_s: 0.0, dive_margin: 1.0, ..p.clone() };
+        let lead0_paper = AbsParams { slip_lead_s: 0.0, dive_margin: 1.0, ..paper };
         let w = inputs(0.7);
         let cut = smc_torque(&lead0_paper, &w) - smc_torque(&lead0, &w);
         let expect = p.reach_gain * (0.5 - p.phi) * w.inertia_kgm2 / w.radius_m * w.speed_mps;
@@ -411,6 +453,35 @@ mod tests {
         // Near standstill the tone wheels are too sparse to differentiate.
         w.speed_mps = 2.0;
         assert_eq!(lead_slip(&w, lead), w.slip);
+    }
+
+    #[test]
+    fn a_wheel_running_into_lock_is_diving_and_one_at_its_target_is_not() {
+        let p = AbsParams::default();
+        // Past the target and slowing 1000 rad/s^2 faster than the truck
+        // (dry asphalt to ice at full torque): the lead slip is far past
+        // target + phi + margin, the law lets the brake go, and the law
+        // reports the dive for the rear axle's preview.
+        let mut w = inputs(0.24);
+        let decel = w.total_tire_force_n / w.mass_kg;
+        w.wheel_accel_radps2 = -(1.0 - w.slip) * decel / w.radius_m - 1000.0;
+        assert!(diving(&p, &w, p.target_slip));
+        assert_eq!(smc_torque(&p, &w), 0.0);
+        let mut law = Smc::default();
+        law.step(&p, &w, 1e-3);
+        assert!(law.active() && law.diving(), "{law:?}");
+        // The same slip held still, and a wheel short of its target however
+        // fast it slows, are no dive.
+        w.wheel_accel_radps2 = -(1.0 - w.slip) * decel / w.radius_m;
+        assert!(!diving(&p, &w, p.target_slip));
+        assert!(smc_torque(&p, &w) > 0.0);
+        let mut short = inputs(0.15);
+        short.wheel_accel_radps2 = -3000.0;
+        assert!(!diving(&p, &short, p.target_slip));
+        // The published laws do not look.
+        let mut sign = crate::control::laws::smc_sign::law();
+        sign.step(&p, &inputs(0.24), 1e-3);
+        assert!(!sign.diving());
     }
 
     #[test]

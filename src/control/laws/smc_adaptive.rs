@@ -47,7 +47,7 @@
 //! bounds keep a wrong estimate from releasing a wheel (the lower bound) or
 //! locking it (the upper).
 
-use super::smc::{gated_entry, smc_torque_to, Moded, TorqueState};
+use super::smc::{diving, gated_entry, smc_torque_to, Moded, TorqueState};
 use super::{AbsParams, WheelState};
 use crate::input::Range;
 use serde::{Deserialize, Serialize};
@@ -128,11 +128,13 @@ pub struct Adaptive {
     settle_s: f64,
     /// Phase of the probing dither, in cycles.
     phase: f64,
+    /// Whether the last step found the wheel diving into lock.
+    dived: bool,
 }
 
 impl Default for Adaptive {
     fn default() -> Self {
-        Self { target: None, idle: true, mu_ref: None, settle_s: 0.0, phase: 0.0 }
+        Self { target: None, idle: true, mu_ref: None, settle_s: 0.0, phase: 0.0, dived: false }
     }
 }
 
@@ -189,7 +191,13 @@ impl TorqueState for Adaptive {
         // The probe: a slip held still gives no slope to climb on.
         self.phase = (self.phase + dt_s * c.dither_hz).fract();
         let probe = c.dither_amplitude * (std::f64::consts::TAU * self.phase).sin();
-        smc_torque_to(p, w, (target + probe).clamp(lo, hi))
+        let target = (target + probe).clamp(lo, hi);
+        self.dived = diving(p, w, target);
+        smc_torque_to(p, w, target)
+    }
+
+    fn diving(&self) -> bool {
+        self.dived
     }
 
     fn entry(&self, p: &AbsParams, w: &WheelState, nm: f64, unlimited_nm: f64) -> bool {

@@ -27,8 +27,8 @@ mod tests {
     #[test]
     fn sign_switches_by_the_full_correction_where_sat_is_proportional() {
         // The paper's SAT law on the present slip (no lead), with the
-        // paper's constant-rate reaching, as smc-sign.
-        let p = AbsParams { slip_lead_s: 0.0, reach_gain: 0.0, ..AbsParams::default() };
+        // paper's constant-rate reaching and no dive release, as smc-sign.
+        let p = AbsParams { slip_lead_s: 0.0, reach_gain: 0.0, dive_margin: 1.0, ..AbsParams::default() };
         let full = p.eta * 2.8 / 0.385 * 20.0;
         // Just below and just above the target: SAT barely moves, sign jumps.
         let below = test_wheel(p.target_slip - 0.001);
