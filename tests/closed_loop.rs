@@ -212,6 +212,34 @@ fn smc_stops_no_longer_than_no_abs_at_low_speed() {
     }
 }
 
+#[test]
+fn on_snow_smc_holds_the_wheels_near_the_friction_peak_not_at_the_papers_fixed_target() {
+    // Snow's curve peaks at slip 0.06: at the paper's fixed 0.2 the tire
+    // gives 4 % less, and the stop was 1.04-1.05 of the ideal.
+    let scheduled = Config::default();
+    let mut fixed = Config::default();
+    fixed.controller.abs.low_mu_target_slip = fixed.controller.abs.target_slip;
+    for kph in [50, 100, 130] {
+        let sc = scenario(&format!(
+            "initial_speed_kph = {kph}\nmax_time_s = 60.0\n[[road]]\nfrom_m = 0.0\nsurface = \"snow\"\n"
+        ));
+        let s = stop_with(&sc, ControllerKind::Smc, &scheduled, 1);
+        let f = stop_with(&sc, ControllerKind::Smc, &fixed, 1);
+        for w in FRONT {
+            let mean = s.score.mean_abs_slip.0[w].expect("front ABS was active");
+            assert!(mean < 0.12, "{kph} km/h: front mean slip in ABS {mean}");
+        }
+        assert!(s.score.lock_time_s.iter().all(|t| *t == 0.0), "{kph}: {:?}", s.score.lock_time_s);
+        assert!(
+            s.score.stopping_distance_m < 0.985 * f.score.stopping_distance_m,
+            "{kph} km/h: scheduled {:.1} m, fixed 0.2 {:.1} m",
+            s.score.stopping_distance_m,
+            f.score.stopping_distance_m
+        );
+        assert!(s.score.stopping_distance_ratio <= 1.035, "{kph} km/h: ratio {}", s.score.stopping_distance_ratio);
+    }
+}
+
 const LIGHT_PEDAL_DRY: &str = "initial_speed_kph = 100\nmax_time_s = 40.0\n[pedal]\npoints = [[0.0, 0.0], [0.2, 0.0], [0.25, 0.3]]\n[[road]]\nfrom_m = 0.0\nsurface = \"dry-asphalt\"\n";
 
 #[test]

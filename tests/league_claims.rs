@@ -3,8 +3,8 @@
 //! reduced` prints them (the CI run of the league). The full matrix is in
 //! docs/RESULTS.md. Claims that do not hold yet (issue 7, open) are named
 //! where they are left out: the ice/dry washboard's locks, and
-//! `smc-adaptive`'s 1.03 of the ideal (on dry cobblestone it beats `smc`
-//! but is not yet there).
+//! `smc-adaptive`'s 1.03 of the ideal on dry cobblestone (it beats `smc`
+//! there but is not yet within it).
 
 use std::collections::HashMap;
 use std::process::Command;
@@ -73,7 +73,17 @@ fn the_league_claims_hold_on_the_reduced_matrix() {
             // Within 1.06 of the ideal and no lock, whatever the model error.
             assert!(num(smc, "ratio") <= 1.06, "{case}: ratio {}", num(smc, "ratio"));
             assert_eq!(num(smc, "lock_time_s"), 0.0, "{case}: locked");
-        } else if !case.starts_with("washboard-ice") {
+        } else if !case.starts_with("ice-30") {
+            // No longer than the peers people already use (at 50 km/h
+            // and above; ice-30 is the one case at 30).
+            for peer in ["bang-bang", "rule-based"] {
+                let p = num(&rows[&(case.clone(), peer.to_string())], "ratio");
+                for (name, r) in [("smc", smc), ("smc-adaptive", adaptive)] {
+                    assert!(num(r, "ratio") <= p, "{case}: {name} {} {peer} {p}", num(r, "ratio"));
+                }
+            }
+        }
+        if !case.starts_with("robust") && !case.starts_with("washboard-ice") {
             // (The ice/dry washboards still lock: issue 7, open.)
             assert!(num(smc, "lock_time_s") <= 0.1, "{case}: lock {}", num(smc, "lock_time_s"));
             let none = &rows[&(case.clone(), "none".to_string())];
@@ -92,6 +102,11 @@ fn the_league_claims_hold_on_the_reduced_matrix() {
             case.strip_prefix(s.name).and_then(|rest| rest.strip_prefix('-')).is_some_and(|k| k.parse::<u32>().is_ok())
         });
         if single {
+            let kph: u32 = case.rsplit('-').next().and_then(|k| k.parse().ok()).unwrap_or(0);
+            if kph >= 50 && !case.starts_with("dry-cobblestone") {
+                // Within 1.03 of the ideal (dry cobblestone not yet: issue 7, open).
+                assert!(num(adaptive, "ratio") <= 1.03, "{case}: smc-adaptive {}", num(adaptive, "ratio"));
+            }
             // SAT chatters less than sign().
             assert!(
                 num(smc, "duty_chatter_per_s") < num(sign, "duty_chatter_per_s"),

@@ -141,6 +141,18 @@ pub struct AbsParams {
     /// and a front wheel's dive caps its rear wheel's command a wheelbase
     /// later (`control::preview`).
     pub dive_margin: f64,
+    /// `smc`'s slip target on snow-like surfaces: where the wheel's
+    /// friction estimate is within `low_mu_min..low_mu_max`, `smc` holds
+    /// this slip instead of `target_slip`, blended over `low_mu_ramp` at
+    /// each edge (`smc::scheduled_target`; docs/models.md 3.4, "The slip target on snow"). Set it to
+    /// `target_slip` for the paper's fixed target.
+    pub low_mu_target_slip: f64,
+    /// Lowest friction estimate of that band (below it, ice: `target_slip`).
+    pub low_mu_min: f64,
+    /// Highest friction estimate of that band.
+    pub low_mu_max: f64,
+    /// Width of the blend at each edge of the band.
+    pub low_mu_ramp: f64,
     /// Calibration of `bang-bang`.
     pub bang_bang: bang_bang::BangBangParams,
     /// Calibration of `rule-based`.
@@ -168,6 +180,10 @@ impl Default for AbsParams {
             slip_lead_s: 0.02,
             reach_gain: 30.0,
             dive_margin: 0.05,
+            low_mu_target_slip: 0.08,
+            low_mu_min: 0.14,
+            low_mu_max: 0.22,
+            low_mu_ramp: 0.06,
             bang_bang: bang_bang::BangBangParams::default(),
             rule_based: rule_based::RuleBasedParams::default(),
             smc_paper: smc_paper::SmcPaperParams::default(),

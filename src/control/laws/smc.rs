@@ -88,7 +88,38 @@ pub const LEAD_FULL_SPEED_MPS: f64 = 5.0;
 /// sliding surface, on the slip `slip_lead_s` ahead ([`lead_slip`]). Not
 /// clamped (the caller limits it to 0..driver).
 pub fn smc_torque(p: &AbsParams, i: &WheelState) -> f64 {
-    smc_torque_to(p, i, p.target_slip)
+    smc_torque_to(p, i, scheduled_target(p, i))
+}
+
+/// `smc`'s slip target: `target_slip`, and `low_mu_target_slip` where
+/// both the wheel's friction estimate and the vehicle's (`sum_j mu_j Fz_j`
+/// over its weight) are within the band `low_mu_min..low_mu_max`, blended
+/// linearly over `low_mu_ramp` outside each edge (docs/models.md 3.4, "The slip target on snow").
+///
+/// A fixed target of 0.2 wastes 4 % of the friction on snow, whose
+/// Burckhardt curve peaks at 0.06 (mu 0.182 at 0.2 against 0.190), and
+/// `smc` stopped 1.04-1.05 of the ideal there, behind `rule-based` at
+/// 130 km/h. Below the band is ice, whose curve is flat above a slip of
+/// 0.02: a lower target buys it no friction, and measured, it cost (ice at
+/// 50 km/h 1.007 of the ideal at 0.08, against 1.002 at 0.2). Both
+/// estimates must agree because on a washboard of ice and dry asphalt a
+/// wheel's estimate crosses the band at every strip, and the vehicle's
+/// sits in it as the mean of the two surfaces; either alone lowered the
+/// target there and lengthened the stop (1 m strips at 100 km/h: 1.27 of
+/// the ideal against 1.23).
+pub fn scheduled_target(p: &AbsParams, w: &WheelState) -> f64 {
+    let vehicle_mu = w.total_tire_force_n / (w.mass_kg * crate::G_MPS2).max(1.0);
+    let k = band_weight(p, w.mu).min(band_weight(p, vehicle_mu));
+    p.target_slip + k * (p.low_mu_target_slip - p.target_slip)
+}
+
+/// 1 within `low_mu_min..low_mu_max`, 0 beyond `low_mu_ramp` outside it,
+/// linear between.
+fn band_weight(p: &AbsParams, mu: f64) -> f64 {
+    let ramp = p.low_mu_ramp.max(1e-9);
+    let rise = ((mu - (p.low_mu_min - ramp)) / ramp).clamp(0.0, 1.0);
+    let fall = (((p.low_mu_max + ramp) - mu) / ramp).clamp(0.0, 1.0);
+    rise.min(fall)
 }
 
 /// [`smc_torque`] toward the slip target `target_slip` (`smc-adaptive`'s own).
@@ -315,7 +346,7 @@ impl TorqueState for Eq13 {
     fn follow(&mut self, _unlimited_nm: f64) {}
 
     fn step(&mut self, p: &AbsParams, w: &WheelState, _unlimited_nm: f64, _dt_s: f64) -> f64 {
-        self.dived = self.dives && diving(p, w, p.target_slip);
+        self.dived = self.dives && diving(p, w, scheduled_target(p, w));
         (self.torque)(p, w)
     }
 
@@ -367,6 +398,31 @@ impl Default for Eq13 {
 mod tests {
     use super::*;
     use crate::control::laws::test_wheel as inputs;
+
+    #[test]
+    fn the_target_drops_on_snow_and_stays_on_dry_asphalt_ice_and_one_snowy_wheel() {
+        let p = AbsParams::default();
+        // Wheel and vehicle friction estimates of one surface.
+        let on = |mu: f64, vehicle_mu: f64| {
+            let mut w = inputs(0.1);
+            w.mu = mu;
+            w.total_tire_force_n = vehicle_mu * w.mass_kg * crate::G_MPS2;
+            scheduled_target(&p, &w)
+        };
+        assert_eq!(on(1.1, 1.1), p.target_slip, "dry asphalt");
+        assert_eq!(on(0.5, 0.5), p.target_slip, "wet jennite, whose peak is at 0.2");
+        assert_eq!(on(0.05, 0.05), p.target_slip, "ice, flat above 0.02");
+        assert_eq!(on(0.18, 0.18), p.low_mu_target_slip, "snow, peak at 0.06");
+        assert_eq!(on(0.18, 0.9), p.target_slip, "a snowy wheel on a dry road: a washboard's crossing");
+        // Halfway up the ramp below the band: halfway between the targets.
+        let half = on(p.low_mu_min - p.low_mu_ramp / 2.0, 0.18);
+        assert!((half - (p.target_slip + p.low_mu_target_slip) / 2.0).abs() < 1e-9, "{half}");
+        // The paper's fixed target when asked.
+        let fixed = AbsParams { low_mu_target_slip: p.target_slip, ..p.clone() };
+        let mut w = inputs(0.1);
+        (w.mu, w.total_tire_force_n) = (0.18, 0.18 * w.mass_kg * crate::G_MPS2);
+        assert_eq!(scheduled_target(&fixed, &w), p.target_slip);
+    }
 
     #[test]
     fn sat_is_linear_inside_and_sign_outside() {

@@ -34,7 +34,7 @@
 //!   cobblestone (0.40) in the time a stop lasts.
 //! - **A restart on a new surface.** When the friction estimate leaves its
 //!   0.1 s average by more than `jump_ratio` of it, what the target learned
-//!   belongs to the old surface: it restarts from `abs.target_slip` and
+//!   belongs to the old surface: it restarts from `smc`'s target and
 //!   holds for `settle_s` while the estimate settles. Without it a target
 //!   learned on dry asphalt was carried onto ice or wet jennite, and on a
 //!   washboard the average slope of two surfaces pulled it to its lower
@@ -47,7 +47,7 @@
 //! bounds keep a wrong estimate from releasing a wheel (the lower bound) or
 //! locking it (the upper).
 
-use super::smc::{diving, gated_entry, smc_torque_to, Moded, TorqueState};
+use super::smc::{diving, gated_entry, scheduled_target, smc_torque_to, Moded, TorqueState};
 use super::{AbsParams, WheelState};
 use crate::input::Range;
 use serde::{Deserialize, Serialize};
@@ -85,8 +85,8 @@ pub struct SmcAdaptiveParams {
     /// Highest target slip.
     pub max_target: f64,
     /// A change of the friction estimate by more than this fraction of its
-    /// 0.1 s average is a new surface: the target restarts from
-    /// `abs.target_slip` (0 turns this off).
+    /// 0.1 s average is a new surface: the target restarts from `smc`'s
+    /// ([`super::smc::scheduled_target`]; 0 turns this off).
     pub jump_ratio: f64,
     /// After such a jump the target holds for this long while the
     /// friction estimate settles.
@@ -118,7 +118,7 @@ impl Default for SmcAdaptiveParams {
 /// The per-wheel state of `smc-adaptive`: its own slip target.
 #[derive(Debug, Clone)]
 pub struct Adaptive {
-    /// The present slip target (None until the first step: then `abs.target_slip`).
+    /// The present slip target (None until the first step).
     target: Option<f64>,
     /// Out of ABS mode this step (set by `follow`): the target is kept.
     idle: bool,
@@ -130,11 +130,14 @@ pub struct Adaptive {
     phase: f64,
     /// Whether the last step found the wheel diving into lock.
     dived: bool,
+    /// Whether the target has moved on this surface (until then it is
+    /// `smc`'s scheduled target).
+    learned: bool,
 }
 
 impl Default for Adaptive {
     fn default() -> Self {
-        Self { target: None, idle: true, mu_ref: None, settle_s: 0.0, phase: 0.0, dived: false }
+        Self { target: None, idle: true, mu_ref: None, settle_s: 0.0, phase: 0.0, dived: false, learned: false }
     }
 }
 
@@ -172,10 +175,13 @@ impl TorqueState for Adaptive {
     fn step(&mut self, p: &AbsParams, w: &WheelState, _unlimited_nm: f64, dt_s: f64) -> f64 {
         let c = &p.smc_adaptive;
         let (lo, hi) = (c.min_target.min(c.max_target), c.max_target.max(c.min_target));
-        let mut target = self.target.unwrap_or(p.target_slip).clamp(lo, hi);
+        // Until it has learned anything, the target is `smc`'s.
+        let start = scheduled_target(p, w).clamp(lo, hi);
+        let mut target = if self.learned { self.target.unwrap_or(start).clamp(lo, hi) } else { start };
         if self.surface_changed(c, w.mu, dt_s) {
             // What was learned about the peak belongs to the old surface.
-            target = p.target_slip.clamp(lo, hi);
+            target = start;
+            self.learned = false;
             self.settle_s = c.settle_s;
         }
         self.settle_s = (self.settle_s - dt_s).max(0.0);
@@ -184,6 +190,7 @@ impl TorqueState for Adaptive {
                 let push = slope.clamp(-c.slope_limit, c.slope_limit) - c.bias;
                 let gain = if push > 0.0 { c.climb_gain } else { c.gain };
                 target = (target + dt_s * gain * push).clamp(lo, hi);
+                self.learned = true;
             }
         }
         self.idle = false;
