@@ -552,13 +552,10 @@ fn slower_wheel_speeds_cost_little_at_10_ms_and_docs_results_md_holds_the_table(
         assert!(r.stopped, "{} at {} ms: not stopped", r.case, r.cycle_ms);
         if r.cycle_ms <= 10 {
             // Held between frames, timeouts and plausibility scaled: no
-            // lock, and within 1.5 % of the 1 ms stop. (1 % until `smc`'s
-            // snow target: it holds snow at slip 0.08, where a slip held
-            // for 10 ms costs more than at 0.2; snow-100 at 10 ms is
-            // +1.2 % of a 1 ms stop that gained 2.4 %, docs/RESULTS.md.)
+            // lock, and within 1 % of the 1 ms stop.
             assert!(r.lock_s <= 0.1, "{} at {} ms: lock {} s", r.case, r.cycle_ms, r.lock_s);
             assert!(
-                r.distance_m < one.distance_m * 1.015,
+                r.distance_m < one.distance_m * 1.01,
                 "{} at {} ms: {} m vs {} m",
                 r.case,
                 r.cycle_ms,

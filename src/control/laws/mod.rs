@@ -182,7 +182,7 @@ impl Default for AbsParams {
             dive_margin: 0.05,
             low_mu_target_slip: 0.08,
             low_mu_min: 0.14,
-            low_mu_max: 0.22,
+            low_mu_max: 0.26,
             low_mu_ramp: 0.06,
             bang_bang: bang_bang::BangBangParams::default(),
             rule_based: rule_based::RuleBasedParams::default(),

@@ -104,9 +104,10 @@ pub fn smc_torque(p: &AbsParams, i: &WheelState) -> f64 {
 /// 50 km/h 1.007 of the ideal at 0.08, against 1.002 at 0.2). Both
 /// estimates must agree because on a washboard of ice and dry asphalt a
 /// wheel's estimate crosses the band at every strip, and the vehicle's
-/// sits in it as the mean of the two surfaces; either alone lowered the
-/// target there and lengthened the stop (1 m strips at 100 km/h: 1.27 of
-/// the ideal against 1.23).
+/// sits in it as the mean of the two surfaces: with the wheel's alone the
+/// 1 m washboard at 50 km/h stopped at 1.288 of the ideal against 1.268,
+/// and wet jennite at 50 km/h with a torque map 20 % low (read as 0.4)
+/// at 1.036 against 1.026.
 pub fn scheduled_target(p: &AbsParams, w: &WheelState) -> f64 {
     let vehicle_mu = w.total_tire_force_n / (w.mass_kg * crate::G_MPS2).max(1.0);
     let k = band_weight(p, w.mu).min(band_weight(p, vehicle_mu));
