@@ -252,7 +252,8 @@ impl Config {
     }
 
     /// Checks every number against [`ranges`] (and every float for being
-    /// finite, named there or not) and the torque map's speed range.
+    /// finite, named there or not), the torque map's speed range and the
+    /// snow band's order.
     pub fn validate(&self) -> Result<(), Violation> {
         let value = toml::Value::try_from(self).map_err(|e| Violation {
             path: String::new(),
@@ -260,19 +261,34 @@ impl Config {
             message: format!("cannot check the configuration: {e}"),
         })?;
         input::check(&input::entries_of_value(&value), &ranges(), SHAPES)?;
+        // Pairs of keys in one order: (path of the upper one, its value,
+        // the lower one's name and value, whether equal is allowed).
+        let a = &self.controller.abs;
         let m = &self.controller.actuator.torque_map;
-        if m.min_speed_radps >= m.max_speed_radps {
-            let path = "controller.actuator.torque_map.max_speed_radps";
-            return Err(Violation {
-                path: path.into(),
-                offset: None,
-                message: format!(
-                    "{} = {} must be above min_speed_radps = {}",
-                    input::display_path(path),
-                    input::number(m.max_speed_radps),
-                    input::number(m.min_speed_radps)
-                ),
-            });
+        let ordered = [
+            ("controller.abs.low_mu_max", a.low_mu_max, "low_mu_min", a.low_mu_min, true),
+            (
+                "controller.actuator.torque_map.max_speed_radps",
+                m.max_speed_radps,
+                "min_speed_radps",
+                m.min_speed_radps,
+                false,
+            ),
+        ];
+        for (path, upper, lower_name, lower, equal_ok) in ordered {
+            if upper < lower || (upper == lower && !equal_ok) {
+                let relation = if equal_ok { "at least" } else { "above" };
+                return Err(Violation {
+                    path: path.into(),
+                    offset: None,
+                    message: format!(
+                        "{} = {} must be {relation} {lower_name} = {}",
+                        input::display_path(path),
+                        input::number(upper),
+                        input::number(lower)
+                    ),
+                });
+            }
         }
         Ok(())
     }
@@ -290,6 +306,28 @@ mod tests {
 
     fn parse(text: &str) -> Result<Config, ConfigError> {
         Config::parse(text, Path::new("c.toml"))
+    }
+
+    #[test]
+    fn a_snow_band_upside_down_is_an_error_at_its_line() {
+        let text = "[controller.abs]\nlow_mu_min = 0.3\nlow_mu_max = 0.1\n";
+        match parse(text) {
+            Err(ConfigError::Invalid { line, message, .. }) => {
+                assert_eq!(line, 3, "{message}");
+                assert!(message.contains("low_mu_max") && message.contains("0.3"), "{message}");
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn a_torque_map_with_no_speed_range_is_an_error() {
+        let mut c = Config::default();
+        let m = &mut c.controller.actuator.torque_map;
+        m.max_speed_radps = m.min_speed_radps;
+        let v = c.validate().unwrap_err();
+        assert_eq!(v.path, "controller.actuator.torque_map.max_speed_radps");
+        assert!(v.message.contains("must be above min_speed_radps"), "{}", v.message);
     }
 
     #[test]

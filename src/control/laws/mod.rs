@@ -141,15 +141,16 @@ pub struct AbsParams {
     /// and a front wheel's dive caps its rear wheel's command a wheelbase
     /// later (`control::preview`).
     pub dive_margin: f64,
-    /// `smc`'s slip target on snow-like surfaces: where the wheel's
-    /// friction estimate is within `low_mu_min..low_mu_max`, `smc` holds
-    /// this slip instead of `target_slip`, blended over `low_mu_ramp` at
-    /// each edge (`smc::scheduled_target`; docs/models.md 3.4, "The slip target on snow"). Set it to
-    /// `target_slip` for the paper's fixed target.
+    /// `smc`'s slip target on snow-like surfaces: where the wheel's and
+    /// the vehicle's friction estimates are within `low_mu_min..low_mu_max`,
+    /// `smc` holds this slip instead of `target_slip`, blended over
+    /// `low_mu_ramp` at each edge (`smc::scheduled_target`; docs/models.md
+    /// 3.4, "The slip target on snow"). Set it to `target_slip` for the
+    /// paper's fixed target.
     pub low_mu_target_slip: f64,
     /// Lowest friction estimate of that band (below it, ice: `target_slip`).
     pub low_mu_min: f64,
-    /// Highest friction estimate of that band.
+    /// Highest friction estimate of that band (at least `low_mu_min`).
     pub low_mu_max: f64,
     /// Width of the blend at each edge of the band.
     pub low_mu_ramp: f64,

@@ -94,7 +94,8 @@ pub fn smc_torque(p: &AbsParams, i: &WheelState) -> f64 {
 /// `smc`'s slip target: `target_slip`, and `low_mu_target_slip` where
 /// both the wheel's friction estimate and the vehicle's (`sum_j mu_j Fz_j`
 /// over its weight) are within the band `low_mu_min..low_mu_max`, blended
-/// linearly over `low_mu_ramp` outside each edge (docs/models.md 3.4, "The slip target on snow").
+/// linearly over `low_mu_ramp` outside each edge (docs/models.md 3.4, "The
+/// slip target on snow").
 ///
 /// A fixed target of 0.2 wastes 4 % of the friction on snow, whose
 /// Burckhardt curve peaks at 0.06 (mu 0.182 at 0.2 against 0.190), and
