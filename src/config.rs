@@ -308,16 +308,19 @@ mod tests {
         Config::parse(text, Path::new("c.toml"))
     }
 
-    #[test]
-    fn a_snow_band_upside_down_is_an_error_at_its_line() {
-        let text = "[controller.abs]\nlow_mu_min = 0.3\nlow_mu_max = 0.1\n";
+    /// The line and message of the `Invalid` error `text` must give.
+    fn invalid(text: &str) -> (usize, String) {
         match parse(text) {
-            Err(ConfigError::Invalid { line, message, .. }) => {
-                assert_eq!(line, 3, "{message}");
-                assert!(message.contains("low_mu_max") && message.contains("0.3"), "{message}");
-            }
+            Err(ConfigError::Invalid { line, message, .. }) => (line, message),
             other => panic!("{other:?}"),
         }
+    }
+
+    #[test]
+    fn a_snow_band_upside_down_is_an_error_at_its_line() {
+        let (line, message) = invalid("[controller.abs]\nlow_mu_min = 0.3\nlow_mu_max = 0.1\n");
+        assert_eq!(line, 3, "{message}");
+        assert!(message.contains("low_mu_max") && message.contains("0.3"), "{message}");
     }
 
     #[test]
@@ -334,13 +337,9 @@ mod tests {
     fn a_range_error_names_the_key_in_its_own_table() {
         // supply_voltage_v exists in [ecb] and [controller.actuator].
         let text = "[ecb]\nsupply_voltage_v = 36.0\n\n[controller.actuator]\nsupply_voltage_v = 0.0\n";
-        match parse(text) {
-            Err(ConfigError::Invalid { line, message, .. }) => {
-                assert_eq!(line, 5, "{message}");
-                assert!(message.contains("[controller.actuator] supply_voltage_v"), "{message}");
-            }
-            other => panic!("{other:?}"),
-        }
+        let (line, message) = invalid(text);
+        assert_eq!(line, 5, "{message}");
+        assert!(message.contains("[controller.actuator] supply_voltage_v"), "{message}");
     }
 
     #[test]
