@@ -284,12 +284,23 @@ fn a_suite_runs_its_cases_over_vcan_against_the_controller_on_the_bus() {
     // lock bound failed here once (0.106 s on wet jennite) with the host's
     // two cores busy. The closed loop's own 0.1 s bound over vcan is
     // bench_completes_a_wet_jennite_stop_over_vcan's and bench_on_rig's.
+    // The 40 km/h dry-asphalt stop is the one most sensitive to the
+    // guest's delays: about 1 s of ABS, where a stretch of late frames
+    // weighs on the whole stop. In process, `sim --bus-latency-ms` of 0 /
+    // 4 / 8 / 10 / 15 ms each way gives 1.039 / 1.059 / 1.174 / 1.195 /
+    // 1.230 of the ideal (2026-12-22), and this test failed once in CI at
+    // 1.22 against a bound of 1.15 (the slip loop limit-cycles on the rear
+    // axle at such delays; docs/scenarios.md, "Latched for the run, so
+    // never from timing", has the wet-jennite figures). Its bound is 1.30,
+    // above what 15 ms each way costs; the 0.3 s lock bound still catches
+    // a wheel left locked.
     let dir = tempfile::tempdir().unwrap();
     let (suite, xml) = (dir.path().join("s.toml"), dir.path().join("s.xml"));
     std::fs::write(
         &suite,
         "name = \"over vcan\"\n[defaults]\ncriteria = { max_lock_s = 0.3, max_ratio = 1.15 }\n\
-         [[case]]\nscenario = \"wet-jennite\"\n[[case]]\nscenario = \"dry-asphalt\"\nspeed_kph = 40\n",
+         [[case]]\nscenario = \"wet-jennite\"\n[[case]]\nscenario = \"dry-asphalt\"\nspeed_kph = 40\n\
+         criteria = { max_ratio = 1.30 }\n",
     )
     .unwrap();
     let mut ctrl = Node::start(&["controller", "--iface", IFACE, "--json"]);
