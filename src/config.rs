@@ -195,6 +195,7 @@ pub const CONTROLLER_RANGES: &[Range] = &[
     Range::closed("controller.abs.low_mu_min", 0.0, 2.0, ""),
     Range::closed("controller.abs.low_mu_max", 0.0, 2.0, ""),
     Range::closed("controller.abs.low_mu_ramp", 0.0, 1.0, ""),
+    Range::closed("controller.abs.noise_margin", 0.0, 10.0, ""),
     Range::closed("controller.actuator.supply_voltage_v", 6.0, 60.0, "V"),
     Range::closed("controller.actuator.coil_resistance_ohm", 0.1, 50.0, "ohm"),
     Range::above("controller.actuator.kp_v_per_a", 0.0, 1000.0, "V/A"),

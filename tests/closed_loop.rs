@@ -276,6 +276,55 @@ fn heavy_wheel_speed_noise_never_lets_the_brakes_go() {
 }
 
 #[test]
+fn thirty_times_the_wheel_speed_noise_lets_no_brake_go_on_snow_or_dry_asphalt() {
+    // At 1.5 rad/s (30 times the default) the slip of a slowing wheel is
+    // noisy by 0.05-0.1: the dive release fired on noise and the snow
+    // target of 0.08 sat inside it. Snow at 30 km/h stopped at 1.21-1.26
+    // of the ideal with brakes let go for 0.6-1.7 s, dry asphalt at 40 km/h
+    // at 1.12-1.16 with 0.2-0.5 s, in every seed. The controller now
+    // measures the noise, takes it off the fastest wheel before the speed
+    // estimate follows it, and keeps `noise_margin` sigmas of it between
+    // the held slip and the dive release and snow target.
+    for (surface, kph, bound) in [("snow", 30, 1.07), ("dry-asphalt", 40, 1.11)] {
+        assert_no_release_with_noise(1.5, surface, kph, &[1, 2, 3], bound);
+    }
+}
+
+/// `smc` and `smc-adaptive` from `kph` on `surface` with `noise_radps` of
+/// wheel-speed noise, at each seed: no brake let go for more than 0.15 s,
+/// and within `bound` of the ideal.
+fn assert_no_release_with_noise(noise_radps: f64, surface: &str, kph: u32, seeds: &[u64], bound: f64) {
+    let mut cfg = Config::default();
+    cfg.sensors.wheel_speed_noise_radps = noise_radps;
+    let sc = scenario(&format!(
+        "initial_speed_kph = {kph}\nmax_time_s = 60.0\n[[road]]\nfrom_m = 0.0\nsurface = \"{surface}\"\n"
+    ));
+    for kind in [ControllerKind::Smc, ControllerKind::SmcAdaptive] {
+        for &seed in seeds {
+            let r = stop_with(&sc, kind, &cfg, seed);
+            let what = format!("{noise_radps} rad/s, {surface} {kph} km/h, {kind:?}, seed {seed}");
+            assert!(r.score.longest_release_s.iter().all(|t| *t <= 0.15), "{what}: {:?}", r.score.longest_release_s);
+            assert!(r.score.stopping_distance_ratio <= bound, "{what}: ratio {}", r.score.stopping_distance_ratio);
+        }
+    }
+}
+
+#[test]
+fn forty_times_the_wheel_speed_noise_does_not_ratchet_the_speed_estimate_up() {
+    // At 2 rad/s the fastest of four low-passed wheels read high by about
+    // 0.2 m/s, and the estimator, which follows a wheel above its
+    // prediction more than one below, ratcheted up on it: near the end of
+    // a stop the slip read high and the brakes were let go, for up to
+    // 9.7 s on ice. Of these 32 stops 26 let a brake go before the
+    // controller measured the noise; taking it off the fastest wheel left
+    // two (ice at 30 km/h for 9.7 s, wet asphalt at 100 km/h), and the
+    // noise margin of the dive release and the snow target the rest.
+    for (surface, kph) in [("snow", 30), ("snow", 130), ("ice", 30), ("wet-asphalt", 100)] {
+        assert_no_release_with_noise(2.0, surface, kph, &[1, 2, 5, 7], 1.10);
+    }
+}
+
+#[test]
 fn bus_latency_of_several_milliseconds_does_not_make_the_current_loop_ring() {
     // The current loop is closed across the bus; at an 80 Hz design it
     // limit-cycled near 54 Hz with 3 ms each way (wet jennite 1.10 of the

@@ -7,6 +7,7 @@ pub mod actuator;
 pub mod estimator;
 pub mod laws;
 pub mod monitor;
+pub mod noise;
 pub mod observer;
 pub mod preview;
 pub mod supervisor;
@@ -189,6 +190,8 @@ pub struct Controller {
     observers: [FrictionObserver; 4],
     slopes: [SlopeEstimator; 4],
     peak_slopes: [SlopeEstimator; 4],
+    /// Each wheel-speed reading's measured noise.
+    noise: [noise::SpeedNoise; 4],
     laws: [Box<dyn SlipLaw>; 4],
     drives: [EcbDriveController; 4],
     accel_filtered_mps2: f64,
@@ -254,6 +257,17 @@ const APPLY_LAYERS: f64 = 1.5;
 /// Time constant of the wheel-speed filter in front of the speed estimator.
 const WHEEL_LPF_TAU_S: f64 = 0.008;
 
+/// Standard deviations of a low-passed wheel speed's measured noise taken
+/// off it before it can be the fastest wheel the speed estimate follows.
+/// The fastest of four reads high by about one (the mean of the largest of
+/// four normal draws is 1.03 sigma), and the estimator follows a wheel
+/// above its prediction more closely than one below, so the estimate
+/// ratchets up on noise. At 2 rad/s of noise (40 times the default) that
+/// let brakes go on 15 of 48 stops for up to 1.7 s; two sigmas gave none
+/// (one sigma: one), and at the default noise it is 1 cm/s (docs/models.md
+/// 3.2).
+const FASTEST_NOISE_SIGMAS: f64 = 2.0;
+
 /// Time constant of the accelerometer filter used for load transfer.
 const ACCEL_TAU_S: f64 = 0.02;
 /// Slip denominator floor (matches the plant's default).
@@ -275,6 +289,7 @@ impl Controller {
             observers: observers(&params.estimator),
             slopes: Default::default(),
             peak_slopes: Default::default(),
+            noise: Default::default(),
             laws: [(); 4].map(|_| params.abs.kind.build()),
             drives: Default::default(),
             accel_filtered_mps2: 0.0,
@@ -311,6 +326,7 @@ impl Controller {
         self.observers = observers(&self.params.estimator);
         self.slopes = Default::default();
         self.peak_slopes = Default::default();
+        self.noise = Default::default();
         for law in &mut self.laws {
             law.reset();
         }
@@ -363,7 +379,12 @@ impl Controller {
             let z = inp.wheel_speed_radps[w] * r;
             let f = self.wheel_lpf_mps[w].map_or(z, |f| f + k * (z - f));
             self.wheel_lpf_mps[w] = Some(f);
-            let lead = f + WHEEL_LPF_TAU_S * self.accel_filtered_mps2.min(0.0);
+            // Less the low-passed reading's own noise (its measured sigma
+            // through the filter, `k / (2 - k)` of the variance): the
+            // fastest of four reads high by about one sigma, and the
+            // estimator follows a wheel above it more than one below.
+            let lpf_sigma_mps = self.noise[w as usize].sigma_radps() * r * (k / (2.0 - k)).sqrt();
+            let lead = f + WHEEL_LPF_TAU_S * self.accel_filtered_mps2.min(0.0) - FASTEST_NOISE_SIGMAS * lpf_sigma_mps;
             if fastest.is_none_or(|m| lead > m) {
                 fastest = Some(lead);
                 fastest_in_abs = self.laws[w as usize].active();
@@ -462,8 +483,13 @@ impl Controller {
             self.preview.clear();
         }
         let (r, denom) = (self.vehicle.wheel_radius_m, speed.max(SLIP_SPEED_FLOOR_MPS));
-        for w in Wheel::ALL {
+        for (i, w) in Wheel::ALL.into_iter().enumerate() {
             out.slip[w] = ((speed - r * inp.wheel_speed_radps[w]) / denom).clamp(-1.0, 1.0);
+            if inp.speed_ok[w] {
+                self.noise[i].update(inp.wheel_speed_radps[w], dt_s);
+            } else {
+                self.noise[i].gap();
+            }
         }
         let mu = self.friction(inp, &mut out, &loads, dt_s);
         let abs_p = &self.params.abs;
@@ -546,6 +572,7 @@ impl Controller {
             driver_nm: out.driver_torque_nm[w],
             available_nm: self.params.actuator.torque_map.max_torque_nm(inp.wheel_speed_radps[w]),
             speed_cycle_s: self.speed_cycle_s,
+            slip_noise: self.noise[w as usize].slip_sigma(v.wheel_radius_m, out.est_speed_mps, SLIP_SPEED_FLOOR_MPS),
         }
     }
 

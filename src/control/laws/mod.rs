@@ -154,6 +154,13 @@ pub struct AbsParams {
     pub low_mu_max: f64,
     /// Width of the blend at each edge of the band.
     pub low_mu_ramp: f64,
+    /// How many standard deviations of the slip's measured noise
+    /// (`WheelState::slip_noise`) `smc` and `smc-adaptive` keep between
+    /// the slip they hold and a threshold that lets the brake go: the dive
+    /// release fires that much later, and the snow target is at least
+    /// this many sigmas (docs/models.md 3.4, "Heavy wheel-speed noise").
+    /// 0 turns it off.
+    pub noise_margin: f64,
     /// Calibration of `bang-bang`.
     pub bang_bang: bang_bang::BangBangParams,
     /// Calibration of `rule-based`.
@@ -185,6 +192,7 @@ impl Default for AbsParams {
             low_mu_min: 0.14,
             low_mu_max: 0.26,
             low_mu_ramp: 0.06,
+            noise_margin: 2.0,
             bang_bang: bang_bang::BangBangParams::default(),
             rule_based: rule_based::RuleBasedParams::default(),
             smc_paper: smc_paper::SmcPaperParams::default(),
@@ -251,6 +259,10 @@ pub struct WheelState {
     pub available_nm: f64,
     /// The wheel-speed message's cycle, s: how old the slip can be.
     pub speed_cycle_s: f64,
+    /// Standard deviation of the slip's noise at this speed, from the
+    /// wheel-speed reading's measured noise
+    /// ([`crate::control::noise::SpeedNoise`]).
+    pub slip_noise: f64,
 }
 
 /// A wheel at 20 m/s with this slip, for the laws' unit tests: fixed
@@ -276,5 +288,6 @@ pub(crate) fn test_wheel(slip: f64) -> WheelState {
         driver_nm: 3000.0,
         available_nm: 5000.0,
         speed_cycle_s: 1e-3,
+        slip_noise: 0.0,
     }
 }

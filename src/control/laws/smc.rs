@@ -108,11 +108,16 @@ pub fn smc_torque(p: &AbsParams, i: &WheelState) -> f64 {
 /// sits in it as the mean of the two surfaces: with the wheel's alone the
 /// 1 m washboard at 50 km/h stopped at 1.288 of the ideal against 1.268,
 /// and wet jennite at 50 km/h with a torque map 20 % low (read as 0.4)
-/// at 1.036 against 1.026.
+/// at 1.036 against 1.026. The snow target is never within `noise_margin`
+/// standard deviations of the slip's measured noise (`slip_noise`) of zero
+/// slip, nor above `target_slip`.
 pub fn scheduled_target(p: &AbsParams, w: &WheelState) -> f64 {
     let vehicle_mu = w.total_tire_force_n / (w.mass_kg * crate::G_MPS2).max(1.0);
     let k = band_weight(p, w.mu).min(band_weight(p, vehicle_mu));
-    p.target_slip + k * (p.low_mu_target_slip - p.target_slip)
+    // Never closer to zero slip than the noise allows: at 30 times the
+    // default wheel-speed noise a slip of 0.08 is within it at low speed.
+    let low = p.low_mu_target_slip.max(p.noise_margin * w.slip_noise).min(p.target_slip.max(p.low_mu_target_slip));
+    p.target_slip + k * (low - p.target_slip)
 }
 
 /// 1 within `low_mu_min..low_mu_max`, 0 beyond `low_mu_ramp` outside it,
@@ -127,7 +132,7 @@ fn band_weight(p: &AbsParams, mu: f64) -> f64 {
 /// [`smc_torque`] toward the slip target `target_slip` (`smc-adaptive`'s own).
 pub fn smc_torque_to(p: &AbsParams, i: &WheelState, target_slip: f64) -> f64 {
     let lead = lead_slip(i, p.slip_lead_s);
-    if dives(p, i.slip, lead, target_slip) {
+    if dives(p, i.slip, lead, target_slip, i.slip_noise) {
         return 0.0;
     }
     let s = target_slip - lead;
@@ -145,12 +150,15 @@ pub fn smc_torque_to(p: &AbsParams, i: &WheelState, target_slip: f64) -> f64 {
 /// `smc-adaptive` command no torque while a wheel dives, and a front
 /// wheel's dive is the rear axle's preview (docs/models.md 3.5).
 pub fn diving(p: &AbsParams, i: &WheelState, target_slip: f64) -> bool {
-    dives(p, i.slip, lead_slip(i, p.slip_lead_s), target_slip)
+    dives(p, i.slip, lead_slip(i, p.slip_lead_s), target_slip, i.slip_noise)
 }
 
-/// [`diving`] on a slip and its lead already worked out.
-fn dives(p: &AbsParams, slip: f64, lead: f64, target_slip: f64) -> bool {
-    slip > target_slip && lead - target_slip > p.phi + p.dive_margin
+/// [`diving`] on a slip and its lead already worked out; `slip_noise` is
+/// the slip's measured noise, of which the lead must be `noise_margin`
+/// standard deviations further out, so that noise alone does not let the
+/// brake go.
+fn dives(p: &AbsParams, slip: f64, lead: f64, target_slip: f64, slip_noise: f64) -> bool {
+    slip > target_slip && lead - target_slip > p.phi + p.dive_margin + p.noise_margin * slip_noise
 }
 
 /// The switching term of `smc` for the surface value `s`, in units of
@@ -540,6 +548,38 @@ mod tests {
         let mut sign = crate::control::laws::smc_sign::law();
         sign.step(&p, &inputs(0.24), 1e-3);
         assert!(!sign.diving());
+    }
+
+    #[test]
+    fn measured_slip_noise_holds_the_brake_release_and_the_snow_target_off_it() {
+        let p = AbsParams::default();
+        // A wheel whose lead slip is just past target + phi + margin: a dive
+        // on a clean sensor, noise on one with a slip sigma of 0.02.
+        let mut w = inputs(0.24);
+        let decel = w.total_tire_force_n / w.mass_kg;
+        let wanted_lead = p.target_slip + p.phi + p.dive_margin + 0.01;
+        let rate = (wanted_lead - w.slip) / p.slip_lead_s;
+        w.wheel_accel_radps2 = -(rate * w.speed_mps + (1.0 - w.slip) * decel) / w.radius_m;
+        assert!((lead_slip(&w, p.slip_lead_s) - wanted_lead).abs() < 1e-9);
+        assert!(diving(&p, &w, p.target_slip));
+        w.slip_noise = 0.02;
+        assert!(!diving(&p, &w, p.target_slip), "0.01 past the threshold is within 2 sigmas of 0.02");
+        assert!(diving(&AbsParams { noise_margin: 0.0, ..p.clone() }, &w, p.target_slip), "margin 0: as before");
+        // On snow the target stays 2 sigmas clear of zero slip, up to the
+        // paper's target, and a clean sensor gets the snow target.
+        let snow = |slip_noise: f64| {
+            let mut w = inputs(0.1);
+            (w.mu, w.total_tire_force_n, w.slip_noise) = (0.18, 0.18 * w.mass_kg * crate::G_MPS2, slip_noise);
+            scheduled_target(&p, &w)
+        };
+        assert_eq!(snow(0.0), p.low_mu_target_slip);
+        assert_eq!(snow(0.03), p.low_mu_target_slip, "2 x 0.03 is below 0.08");
+        assert!((snow(0.05) - 0.10).abs() < 1e-12, "{}", snow(0.05));
+        assert_eq!(snow(0.2), p.target_slip, "never above the paper's target");
+        // Dry asphalt keeps the paper's target whatever the noise.
+        let mut dry = inputs(0.1);
+        (dry.mu, dry.total_tire_force_n, dry.slip_noise) = (1.1, 1.1 * dry.mass_kg * crate::G_MPS2, 0.2);
+        assert_eq!(scheduled_target(&p, &dry), p.target_slip);
     }
 
     #[test]
