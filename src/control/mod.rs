@@ -262,10 +262,11 @@ const WHEEL_LPF_TAU_S: f64 = 0.008;
 /// The fastest of four reads high by about one (the mean of the largest of
 /// four normal draws is 1.03 sigma), and the estimator follows a wheel
 /// above its prediction more closely than one below, so the estimate
-/// ratchets up on noise. At 2 rad/s of noise (40 times the default) that
-/// let brakes go on 15 of 48 stops for up to 1.7 s; two sigmas gave none
-/// (one sigma: one), and at the default noise it is 1 cm/s (docs/models.md
-/// 3.2).
+/// ratchets up on noise. At 2 rad/s of noise (40 times the default), with
+/// the noise margin of the slip laws, brakes were let go in 11 of 64 stops
+/// without it and in none with one or two sigmas (mean ratio 1.111, 1.077,
+/// 1.064); without the margin, in 58, 47 and 2. At the default noise it is
+/// 1 cm/s (docs/models.md 3.2 and 3.4).
 const FASTEST_NOISE_SIGMAS: f64 = 2.0;
 
 /// Time constant of the accelerometer filter used for load transfer.
@@ -369,6 +370,8 @@ impl Controller {
         // deceleration: the fastest of four noisy wheels reads high by about
         // one noise sigma, and the estimator trusts a wheel above it.
         let k = dt_s / (WHEEL_LPF_TAU_S + dt_s);
+        // The filter passes `k / (2 - k)` of a white input's variance.
+        let lpf_noise_gain = (k / (2.0 - k)).sqrt();
         let mut fastest: Option<f64> = None;
         let mut fastest_in_abs = false;
         for w in Wheel::ALL {
@@ -380,10 +383,10 @@ impl Controller {
             let f = self.wheel_lpf_mps[w].map_or(z, |f| f + k * (z - f));
             self.wheel_lpf_mps[w] = Some(f);
             // Less the low-passed reading's own noise (its measured sigma
-            // through the filter, `k / (2 - k)` of the variance): the
-            // fastest of four reads high by about one sigma, and the
-            // estimator follows a wheel above it more than one below.
-            let lpf_sigma_mps = self.noise[w as usize].sigma_radps() * r * (k / (2.0 - k)).sqrt();
+            // through the filter): the fastest of four reads high by about
+            // one sigma, and the estimator follows a wheel above it more
+            // than one below.
+            let lpf_sigma_mps = self.noise[w as usize].sigma_radps() * r * lpf_noise_gain;
             let lead = f + WHEEL_LPF_TAU_S * self.accel_filtered_mps2.min(0.0) - FASTEST_NOISE_SIGMAS * lpf_sigma_mps;
             if fastest.is_none_or(|m| lead > m) {
                 fastest = Some(lead);
