@@ -26,6 +26,7 @@ fn controller_step(c: &mut Criterion) {
         speed_ok: Wheels::splat(true),
         current_ok: Wheels::splat(true),
         chassis_ok: true,
+        speed_held: false,
     };
     // Warm the estimator and modes into ABS.
     for _ in 0..500 {

@@ -273,6 +273,8 @@ pub struct ControllerNode {
     duty_cycle: Duration,
     rx: RxSet,
     speeds: (Freshness, WheelSpeedsMsg),
+    /// The wheel-speed frame the controller last stepped on.
+    speeds_stepped: Option<Duration>,
     currents: (Freshness, EcbCurrentsMsg),
     chassis: (Freshness, ChassisMsg),
     tx_duty: E2eSender,
@@ -444,6 +446,7 @@ impl ControllerNode {
             last_sent_duty: Wheels::splat(0.0),
             next_index: 0,
             caught_up: 0,
+            speeds_stepped: None,
             coils_init: coils,
             checks_init: checks.clone(),
             rearms: 0,
@@ -755,10 +758,15 @@ impl ControllerNode {
             speed_ok: speed_ok.map(|ok| ok && speeds_ok),
             current_ok: current_ok.map(|ok| ok && currents_ok),
             chassis_ok,
+            speed_held: self.speeds.0.last == self.speeds_stepped,
         };
+        self.speeds_stepped = self.speeds.0.last;
         if self.state == NodeState::Running {
+            // The catch-up steps run on this period's frames: to them the
+            // wheel speeds are held, not taken in their periods.
+            let held = ControllerInputs { speed_held: true, ..inputs };
             for _ in 0..skipped {
-                let _ = self.ctrl.step(&inputs, now.dt_s());
+                let _ = self.ctrl.step(&held, now.dt_s());
             }
             self.caught_up += skipped;
         }

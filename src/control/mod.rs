@@ -122,6 +122,11 @@ pub struct ControllerInputs {
     pub current_ok: Wheels<bool>,
     /// Pedal and accelerometer are fresh and passed E2E.
     pub chassis_ok: bool,
+    /// The wheel speeds are those of an earlier step: no new wheel-speed
+    /// frame came since (a lost or late frame, a stalled sender, a step
+    /// that catches up after a stall of this thread). Only their timing
+    /// says so; a new frame may repeat a value.
+    pub speed_held: bool,
 }
 
 /// What one step decides.
@@ -180,6 +185,10 @@ const PROBE_RELEASED_S: f64 = 0.025;
 const PROBE_RELEASED_MU: f64 = 0.02;
 /// Ticks of free-rolling speed fed to the estimator per probe.
 const PROBE_SAMPLES: u32 = 10;
+
+/// Fewest steps the unfiltered wheel acceleration is taken over: one step
+/// is mostly the reading's noise.
+const RAW_ACCEL_MIN_STEPS: usize = 2;
 
 /// The brake controller.
 #[derive(Debug)]
@@ -489,7 +498,7 @@ impl Controller {
         for (i, w) in Wheel::ALL.into_iter().enumerate() {
             out.slip[w] = ((speed - r * inp.wheel_speed_radps[w]) / denom).clamp(-1.0, 1.0);
             if inp.speed_ok[w] {
-                self.noise[i].update(inp.wheel_speed_radps[w], dt_s);
+                self.noise[i].update(inp.wheel_speed_radps[w], inp.speed_held, dt_s);
             } else {
                 self.noise[i].gap();
             }
@@ -576,7 +585,24 @@ impl Controller {
             available_nm: self.params.actuator.torque_map.max_torque_nm(inp.wheel_speed_radps[w]),
             speed_cycle_s: self.speed_cycle_s,
             slip_noise: self.noise[w as usize].slip_sigma(v.wheel_radius_m, out.est_speed_mps, SLIP_SPEED_FLOOR_MPS),
+            raw_wheel_accel: self.raw_wheel_accel(inp, w),
         }
+    }
+
+    /// Wheel `w`'s unfiltered acceleration over one tone-wheel edge interval
+    /// (at least [`RAW_ACCEL_MIN_STEPS`] steps) and its noise, on a rig that
+    /// sends its wheel speeds every control step; `None` on a slower one,
+    /// where a held frame would read as a wheel at constant speed.
+    fn raw_wheel_accel(&self, inp: &ControllerInputs, w: Wheel) -> Option<(f64, f64)> {
+        if self.speed_cycle_s > laws::smc::REACH_CYCLE_S || !inp.speed_ok[w] {
+            return None;
+        }
+        let teeth = self.params.estimator.tone_wheel_teeth;
+        let dt_s = self.noise[w as usize].step_s();
+        let edge_s =
+            if teeth > 0.0 { std::f64::consts::TAU / teeth / inp.wheel_speed_radps[w].abs().max(1e-3) } else { 0.0 };
+        let steps = if dt_s > 0.0 { (edge_s / dt_s).round() as usize } else { 0 };
+        self.noise[w as usize].raw_accel_radps2(steps.max(RAW_ACCEL_MIN_STEPS))
     }
 
     /// Wheel `w`'s brake torque: the torque map at its measured current. An
@@ -661,6 +687,7 @@ mod tests {
             speed_ok: Wheels::splat(true),
             current_ok: Wheels::splat(true),
             chassis_ok: true,
+            speed_held: false,
         };
         for _ in 0..200 {
             ctrl.step(&inp, 1e-3);

@@ -263,6 +263,11 @@ pub struct WheelState {
     /// wheel-speed reading's measured noise
     /// ([`crate::control::noise::SpeedNoise`]).
     pub slip_noise: f64,
+    /// The wheel's acceleration between its last two distinct speed
+    /// readings, unfiltered, and its standard deviation from the reading
+    /// noise, rad/s^2 (`None` before two readings;
+    /// [`crate::control::noise::SpeedNoise::raw_accel_radps2`]).
+    pub raw_wheel_accel: Option<(f64, f64)>,
 }
 
 /// A wheel at 20 m/s with this slip, for the laws' unit tests: fixed
@@ -289,5 +294,6 @@ pub(crate) fn test_wheel(slip: f64) -> WheelState {
         available_nm: 5000.0,
         speed_cycle_s: 1e-3,
         slip_noise: 0.0,
+        raw_wheel_accel: None,
     }
 }

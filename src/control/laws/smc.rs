@@ -81,6 +81,26 @@ pub fn lead_slip(i: &WheelState, lead_s: f64) -> f64 {
     i.slip + lead_s * rate
 }
 
+/// [`lead_slip`] on the wheel's unfiltered acceleration over its last
+/// tone-wheel edge interval ([`WheelState::raw_wheel_accel`]) in place of
+/// the observer's filtered one, and that lead's standard deviation from the
+/// reading noise; `None` without such an acceleration. The filtered
+/// acceleration is some 16 ms old (two 8 ms filters): a front wheel
+/// running from dry asphalt onto ice loses 3 % of slip per millisecond,
+/// and the dive release waited those milliseconds with the full brake on.
+pub fn raw_lead_slip(i: &WheelState, lead_s: f64) -> Option<(f64, f64)> {
+    let (accel, sigma) = i.raw_wheel_accel?;
+    let fade = (2.0 * i.speed_mps / LEAD_FULL_SPEED_MPS - 1.0).clamp(0.0, 1.0);
+    let lead_s = lead_s * fade;
+    if lead_s <= 0.0 {
+        return None;
+    }
+    let vx = i.speed_mps.max(1.0);
+    let decel = i.total_tire_force_n / i.mass_kg.max(1.0);
+    let rate = (-i.radius_m * accel - (1.0 - i.slip) * decel) / vx;
+    Some((i.slip + lead_s * rate, lead_s * i.radius_m * sigma / vx))
+}
+
 /// Speed above which [`lead_slip`] leads by the full `slip_lead_s`.
 pub const LEAD_FULL_SPEED_MPS: f64 = 5.0;
 
@@ -132,7 +152,7 @@ fn band_weight(p: &AbsParams, mu: f64) -> f64 {
 /// [`smc_torque`] toward the slip target `target_slip` (`smc-adaptive`'s own).
 pub fn smc_torque_to(p: &AbsParams, i: &WheelState, target_slip: f64) -> f64 {
     let lead = lead_slip(i, p.slip_lead_s);
-    if dives(p, i.slip, lead, target_slip, i.slip_noise) {
+    if dives(p, i, lead, target_slip) {
         return 0.0;
     }
     let s = target_slip - lead;
@@ -150,15 +170,21 @@ pub fn smc_torque_to(p: &AbsParams, i: &WheelState, target_slip: f64) -> f64 {
 /// `smc-adaptive` command no torque while a wheel dives, and a front
 /// wheel's dive is the rear axle's preview (docs/models.md 3.5).
 pub fn diving(p: &AbsParams, i: &WheelState, target_slip: f64) -> bool {
-    dives(p, i.slip, lead_slip(i, p.slip_lead_s), target_slip, i.slip_noise)
+    dives(p, i, lead_slip(i, p.slip_lead_s), target_slip)
 }
 
 /// [`diving`] on a slip and its lead already worked out; `slip_noise` is
 /// the slip's measured noise, of which the lead must be `noise_margin`
 /// standard deviations further out, so that noise alone does not let the
 /// brake go.
-fn dives(p: &AbsParams, slip: f64, lead: f64, target_slip: f64, slip_noise: f64) -> bool {
-    slip > target_slip && lead - target_slip > p.phi + p.dive_margin + p.noise_margin * slip_noise
+fn dives(p: &AbsParams, i: &WheelState, lead: f64, target_slip: f64) -> bool {
+    let beyond = p.phi + p.dive_margin + p.noise_margin * i.slip_noise;
+    if i.slip > target_slip && lead - target_slip > beyond {
+        return true;
+    }
+    i.slip > target_slip.min(p.entry_slip)
+        && raw_lead_slip(i, p.slip_lead_s)
+            .is_some_and(|(raw, sigma)| raw - target_slip > beyond + p.noise_margin * sigma)
 }
 
 /// The switching term of `smc` for the surface value `s`, in units of
@@ -381,7 +407,8 @@ pub fn gated_entry(p: &AbsParams, w: &WheelState, nm: f64, unlimited_nm: f64) ->
     let unstable = w.friction_slope.is_some_and(|s| s < p.stable_slope);
     // A wheel running into lock is seen ahead by the lead, but a slip
     // that is still small never enters on the prediction alone.
-    let ahead = lead_slip(w, p.slip_lead_s).max(w.slip);
+    let raw = raw_lead_slip(w, p.slip_lead_s).map_or(f64::NEG_INFINITY, |(raw, sigma)| raw - p.noise_margin * sigma);
+    let ahead = lead_slip(w, p.slip_lead_s).max(w.slip).max(raw);
     let slipping = w.slip > p.entry_slip && (ahead > p.entry_slip_hard || unstable);
     slipping && nm < unlimited_nm
 }
@@ -580,6 +607,38 @@ mod tests {
         let mut dry = inputs(0.1);
         (dry.mu, dry.total_tire_force_n, dry.slip_noise) = (1.1, 1.1 * dry.mass_kg * crate::G_MPS2, 0.2);
         assert_eq!(scheduled_target(&p, &dry), p.target_slip);
+    }
+
+    #[test]
+    fn the_unfiltered_acceleration_lets_a_wheel_go_the_filtered_one_has_not_seen_fall() {
+        let p = AbsParams::default();
+        // Past the entry slip, below the target, the filtered acceleration
+        // still that of a wheel held at its slip: no dive on it alone.
+        let mut w = inputs(0.15);
+        let decel = w.total_tire_force_n / w.mass_kg;
+        w.wheel_accel_radps2 = -(1.0 - w.slip) * decel / w.radius_m;
+        assert!(!diving(&p, &w, p.target_slip));
+        // The tone wheel's last edge interval shows it falling at
+        // 1000 rad/s^2 (onto ice): a slip rate of 19 /s, 0.39 in 20 ms.
+        w.raw_wheel_accel = Some((-1000.0, 0.0));
+        let (raw, sigma) = raw_lead_slip(&w, p.slip_lead_s).unwrap();
+        assert!(raw > p.target_slip + p.phi + p.dive_margin && sigma == 0.0, "{raw}");
+        assert!(diving(&p, &w, p.target_slip));
+        assert_eq!(smc_torque(&p, &w), 0.0, "the brake let go");
+        let mut entry = w;
+        entry.friction_slope = Some(2.0); // stable: only the lead enters
+        assert!(gated_entry(&p, &entry, 100.0, 1000.0), "and ABS entered on it");
+        // The same reading within 2 sigmas of its noise: no dive.
+        w.raw_wheel_accel = Some((-1000.0, 300.0));
+        assert!(!diving(&p, &w, p.target_slip));
+        // Below the entry slip a fall is the brake's apply, not a dive.
+        let mut applying = inputs(0.1);
+        applying.raw_wheel_accel = Some((-1000.0, 0.0));
+        assert!(!diving(&p, &applying, p.target_slip));
+        // Below half of LEAD_FULL_SPEED_MPS there is no lead of either kind.
+        w.raw_wheel_accel = Some((-1000.0, 0.0));
+        w.speed_mps = 0.4 * LEAD_FULL_SPEED_MPS;
+        assert_eq!(raw_lead_slip(&w, p.slip_lead_s), None);
     }
 
     #[test]
