@@ -438,7 +438,7 @@ mod tests {
         assert!((t0 - wall0).abs() < 0.002, "no stalls: plant time {t0} s, wall {wall0} s");
         // Stalls of the plant's thread, of the controller's, and of both at
         // different times: the world's time stays the wall's and the stop
-        // within 1.5 % of the one without stalls. Measured: +1.0 % (the
+        // within 1.5 % of the one without stalls. Measured: +1.1 % (the
         // sensor frames the stalled plant could not send), +0.0 % and
         // +0.4 %. A node whose time stood still through its stalls, as
         // before, made these +1.2 % with the plant's time 2.8 s behind the
