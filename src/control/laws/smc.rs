@@ -163,7 +163,8 @@ pub fn smc_torque_to(p: &AbsParams, i: &WheelState, target_slip: f64) -> f64 {
 
 /// Whether the wheel is diving into lock: its slip is past `target_slip`
 /// and the slip `slip_lead_s` ahead is past it by more than `phi` plus
-/// `dive_margin`. Eq. (13) still holds the old surface's friction then
+/// `dive_margin`, or the slip [`raw_lead_slip`] finds ahead is (see
+/// `dives` for both). Eq. (13) still holds the old surface's friction then
 /// (the friction estimate follows the torque balance through some 30 ms
 /// of filters), and on a jump from dry asphalt to ice it asked for 2000
 /// N m for 11 ms while the wheel lost half its speed: `smc` and
@@ -173,10 +174,12 @@ pub fn diving(p: &AbsParams, i: &WheelState, target_slip: f64) -> bool {
     dives(p, i, lead_slip(i, p.slip_lead_s), target_slip)
 }
 
-/// [`diving`] on a slip and its lead already worked out; `slip_noise` is
-/// the slip's measured noise, of which the lead must be `noise_margin`
-/// standard deviations further out, so that noise alone does not let the
-/// brake go.
+/// [`diving`] with the lead already worked out. The slip's measured noise
+/// (`slip_noise`) puts the threshold `noise_margin` standard deviations
+/// further out, so that noise alone does not let the brake go. The same
+/// test on [`raw_lead_slip`] adds that many of the raw lead's own sigmas,
+/// and needs the slip only past the entry slip: a wheel that has just run
+/// onto ice is past the target a few milliseconds later.
 fn dives(p: &AbsParams, i: &WheelState, lead: f64, target_slip: f64) -> bool {
     let beyond = p.phi + p.dive_margin + p.noise_margin * i.slip_noise;
     if i.slip > target_slip && lead - target_slip > beyond {
@@ -619,7 +622,7 @@ mod tests {
         w.wheel_accel_radps2 = -(1.0 - w.slip) * decel / w.radius_m;
         assert!(!diving(&p, &w, p.target_slip));
         // The tone wheel's last edge interval shows it falling at
-        // 1000 rad/s^2 (onto ice): a slip rate of 19 /s, 0.39 in 20 ms.
+        // 1000 rad/s^2 (onto ice): a slip rate of 19 /s, 0.38 in 20 ms.
         w.raw_wheel_accel = Some((-1000.0, 0.0));
         let (raw, sigma) = raw_lead_slip(&w, p.slip_lead_s).unwrap();
         assert!(raw > p.target_slip + p.phi + p.dive_margin && sigma == 0.0, "{raw}");
