@@ -29,7 +29,7 @@ pub const NOISE_TAU_S: f64 = 0.1;
 const MEAN_ABS_TO_SIGMA: f64 = 0.511_663_353_973_244_3;
 
 /// Online estimate of one wheel's speed-reading noise, and the wheel's
-/// unfiltered acceleration between its last two distinct readings.
+/// unfiltered acceleration over its last few readings.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct SpeedNoise {
     /// The last two distinct readings, the newest last.
@@ -94,7 +94,8 @@ impl SpeedNoise {
     /// since the last gap, or while one of the readings it spans (the
     /// oldest included) was held from an earlier step (see
     /// [`crate::control::ControllerInputs::speed_held`]): its step's time is
-    /// not the time its reading was taken. `steps` is clamped to 1..[`RAW_HISTORY`] - 1.
+    /// not the time its reading was taken. `steps` is clamped to
+    /// 1..[`RAW_HISTORY`] - 1.
     ///
     /// The observer's filtered acceleration lags some 16 ms (two 8 ms
     /// filters). This one is as old as half its span: over one tone-wheel
