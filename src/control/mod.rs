@@ -597,10 +597,8 @@ impl Controller {
         if self.speed_cycle_s > laws::smc::REACH_CYCLE_S || !inp.speed_ok[w] {
             return None;
         }
-        let teeth = self.params.estimator.tone_wheel_teeth;
         let dt_s = self.noise[w as usize].step_s();
-        let edge_s =
-            if teeth > 0.0 { std::f64::consts::TAU / teeth / inp.wheel_speed_radps[w].abs().max(1e-3) } else { 0.0 };
+        let edge_s = self.observers[w as usize].edge_interval_s(inp.wheel_speed_radps[w]);
         let steps = if dt_s > 0.0 { (edge_s / dt_s).round() as usize } else { 0 };
         self.noise[w as usize].raw_accel_radps2(steps.max(RAW_ACCEL_MIN_STEPS))
     }

@@ -115,14 +115,20 @@ impl FrictionObserver {
         Self { pitch_rad, ..Self::default() }
     }
 
+    /// The time between two edges of the wheel's tone wheel at
+    /// `omega_radps`, s (0 without a tone wheel).
+    pub fn edge_interval_s(&self, omega_radps: f64) -> f64 {
+        self.pitch_rad / omega_radps.abs().max(1e-3)
+    }
+
     /// `torque_nm` of this step, as old as the wheel-speed reading of
     /// `omega_radps` is (linear between the steps of the history).
     fn speed_matched_torque(&mut self, torque_nm: f64, omega_radps: f64, dt_s: f64) -> f64 {
+        let last = (TORQUE_HISTORY - 1) as f64;
+        let steps = (self.edge_interval_s(omega_radps) / dt_s.max(1e-6)).clamp(0.0, last);
         let hist = self.torque_hist.get_or_insert([torque_nm; TORQUE_HISTORY]);
         self.head = (self.head + 1) % TORQUE_HISTORY;
         hist[self.head] = torque_nm;
-        let last = (TORQUE_HISTORY - 1) as f64;
-        let steps = (self.pitch_rad / omega_radps.abs().max(1e-3) / dt_s.max(1e-6)).clamp(0.0, last);
         let back = steps.floor() as usize;
         let at = |n: usize| hist[(self.head + TORQUE_HISTORY - n.min(TORQUE_HISTORY - 1)) % TORQUE_HISTORY];
         at(back) + (steps - back as f64) * (at(back + 1) - at(back))

@@ -263,9 +263,10 @@ pub struct WheelState {
     /// wheel-speed reading's measured noise
     /// ([`crate::control::noise::SpeedNoise`]).
     pub slip_noise: f64,
-    /// The wheel's acceleration between its last two distinct speed
-    /// readings, unfiltered, and its standard deviation from the reading
-    /// noise, rad/s^2 (`None` before two readings;
+    /// The wheel's acceleration over its last tone-wheel edge interval,
+    /// unfiltered, and its standard deviation from the reading noise,
+    /// rad/s^2 (`None` on a rig slower than the control step, or while a
+    /// held reading is in the span;
     /// [`crate::control::noise::SpeedNoise::raw_accel_radps2`]).
     pub raw_wheel_accel: Option<(f64, f64)>,
 }
