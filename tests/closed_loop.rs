@@ -310,6 +310,16 @@ fn assert_no_release_with_noise(noise_radps: f64, surface: &str, kph: u32, seeds
 }
 
 #[test]
+fn twenty_times_the_wheel_speed_noise_does_not_enter_abs_early_at_low_speed() {
+    // The unfiltered lead of the dive release (docs/models.md 3.5) is noisy
+    // by sqrt(2) sigma over an edge interval. Taken as the lead of the ABS
+    // entry, against its threshold of 0.25, it entered ABS on noise at
+    // 30 km/h with 1 rad/s of noise: dry asphalt stopped at 1.067-1.071 of
+    // the ideal, against 1.052-1.053 before it. It enters only on a dive.
+    assert_no_release_with_noise(1.0, "dry-asphalt", 30, &[1, 2], 1.06);
+}
+
+#[test]
 fn forty_times_the_wheel_speed_noise_does_not_ratchet_the_speed_estimate_up() {
     // At 2 rad/s the fastest of four low-passed wheels read high by about
     // 0.2 m/s, and the estimator, which follows a wheel above its

@@ -185,6 +185,14 @@ fn dives(p: &AbsParams, i: &WheelState, lead: f64, target_slip: f64) -> bool {
     if i.slip > target_slip && lead - target_slip > beyond {
         return true;
     }
+    raw_dives(p, i, target_slip)
+}
+
+/// The [`raw_lead_slip`] half of [`dives`]: the slip past the entry slip
+/// and the raw lead past the target by the dive threshold plus
+/// `noise_margin` of its own sigmas.
+fn raw_dives(p: &AbsParams, i: &WheelState, target_slip: f64) -> bool {
+    let beyond = p.phi + p.dive_margin + p.noise_margin * i.slip_noise;
     i.slip > target_slip.min(p.entry_slip)
         && raw_lead_slip(i, p.slip_lead_s)
             .is_some_and(|(raw, sigma)| raw - target_slip > beyond + p.noise_margin * sigma)
@@ -410,9 +418,12 @@ pub fn gated_entry(p: &AbsParams, w: &WheelState, nm: f64, unlimited_nm: f64) ->
     let unstable = w.friction_slope.is_some_and(|s| s < p.stable_slope);
     // A wheel running into lock is seen ahead by the lead, but a slip
     // that is still small never enters on the prediction alone.
-    let raw = raw_lead_slip(w, p.slip_lead_s).map_or(f64::NEG_INFINITY, |(raw, sigma)| raw - p.noise_margin * sigma);
-    let ahead = lead_slip(w, p.slip_lead_s).max(w.slip).max(raw);
-    let slipping = w.slip > p.entry_slip && (ahead > p.entry_slip_hard || unstable);
+    let ahead = lead_slip(w, p.slip_lead_s).max(w.slip);
+    // The unfiltered lead enters only on a dive: against the lower entry
+    // threshold its noise entered ABS early at 30 km/h with 20 times the
+    // wheel-speed noise (dry asphalt 1.070 of the ideal against 1.053).
+    let dive = raw_dives(p, w, scheduled_target(p, w));
+    let slipping = w.slip > p.entry_slip && (ahead > p.entry_slip_hard || unstable || dive);
     slipping && nm < unlimited_nm
 }
 
