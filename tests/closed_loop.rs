@@ -440,7 +440,7 @@ fn a_front_wheel_running_onto_ice_has_its_brake_let_go_at_the_tone_wheels_next_e
     // fronts locked 0.106-0.108 s at seeds 2-4 (0.098 at 1), past the
     // league's 0.1 s. The unfiltered acceleration over one edge interval
     // (`smc::raw_lead_slip`) lets the brake go at the edge that shows the
-    // fall: 0.063-0.098 s at 50 km/h, 0.024-0.051 s at 60 (0.076-0.088
+    // fall: 0.063-0.098 s at 50 km/h, 0.024-0.046 s at 60 (0.076-0.088
     // before).
     for kph in [50.0, 60.0] {
         for kind in [ControllerKind::Smc, ControllerKind::SmcAdaptive] {
@@ -460,7 +460,7 @@ fn a_rear_wheel_meets_the_ice_its_front_wheel_found_with_its_brake_already_let_g
     // met the ice at that torque, their coils took 25 ms to let it go, and
     // they locked for 0.14-0.19 s. The front wheels' dive is their preview
     // now (docs/models.md 3.5). The fronts, which nothing warns, lock for
-    // up to 0.105 s at 40 km/h: the jump shows at the tone wheel's next
+    // up to 0.106 s at 40 km/h: the jump shows at the tone wheel's next
     // edge, and the coil takes 20 ms to let go.
     for kph in [40.0, 50.0, 60.0] {
         for kind in [ControllerKind::Smc, ControllerKind::SmcAdaptive] {
